@@ -1,0 +1,1 @@
+"""Cycle analysis: signal conditioning, linear characterisation, nonlinear models and their fits."""

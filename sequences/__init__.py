@@ -1,0 +1,1 @@
+"""Campaign files and the sequencer that turns a campaign into steps the engine runs."""
