@@ -102,7 +102,9 @@ def _check_known_unit(source: str, name: str) -> None:
     base, sep, unit = name.partition("_")
     if base in UNITS and sep and unit not in UNITS[base]:
         known = ", ".join(f"{base}_{u}" for u in UNITS[base])
-        raise RecordingError(source, f"column '{name}' has unknown unit '{unit}' (expected {known})")
+        raise RecordingError(
+            source, f"column '{name}' has unknown unit '{unit}' (expected {known})"
+        )
 
 
 def read_recording(path: str | os.PathLike[str], text: str | None = None) -> Recording:
@@ -213,7 +215,8 @@ def recording_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
                 raise RecordingError(str(p), "folder holds no recording CSV files")
             idx = [_run_index(f) for f in files]
             if all(i is not None for i in idx):
-                files = [f for _, f in sorted(zip(idx, files, strict=True), key=lambda z: z[0])]
+                order = sorted(range(len(files)), key=lambda k: float(idx[k] or 0.0))
+                files = [files[k] for k in order]
             out.extend(files)
         elif p.exists():
             out.append(p)

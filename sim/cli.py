@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 from typing import Any
+
+# Modules that add a ``rig sim`` subcommand with ``register(simsub)``; one line each.
+SIM_COMMANDS: tuple[str, ...] = ()
 
 
 def register(sub: Any) -> None:
     """Add ``rig sim`` and its subcommands."""
     p: argparse.ArgumentParser = sub.add_parser("sim", help="the simulated rig on its own")
     simsub = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND", required=True)
-    # Subcommands register here: record (physics), serve (device emulators).
-    _ = simsub
+    for name in SIM_COMMANDS:
+        importlib.import_module(name).register(simsub)

@@ -155,7 +155,8 @@ class SimplePlant:
         sve_free = {**params, "Kve": 0.0, "Cve": 0.0}
         unit_cvi = nvep(Motion(t, x, v, a), {**sve_free, "Cvi": 1.0})
         unit_fc = nvep(Motion(t, x, v, a), {**sve_free, "Fc": 1.0})
-        F = base + (p.Cvi_0 + p.Cvi_per_A * i_abs) * unit_cvi + (p.Fc_0 + p.Fc_per_A * i_abs) * unit_fc
+        cvi = p.Cvi_0 + p.Cvi_per_A * i_abs
+        F = base + cvi * unit_cvi + (p.Fc_0 + p.Fc_per_A * i_abs) * unit_fc
         temp = np.full(n, p.temperature_C)
         if n:
             self._t = float(t[-1])

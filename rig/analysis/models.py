@@ -161,7 +161,7 @@ def bouc_wen_state_run(
 ) -> tuple[Array, float, float]:
     """Integrate the modified Bouc-Wen model along a motion from the state (y0, z0)."""
     q = {**BOUC_WEN_FIXED, **p}
-    return _bw_simulate(  # type: ignore[no-any-return]
+    return _bw_simulate(
         np.ascontiguousarray(m.t, dtype=float), np.ascontiguousarray(m.x, dtype=float),
         np.ascontiguousarray(m.v, dtype=float), float(q["c0"]), float(q["c1"]), float(q["k0"]),
         float(q["k1"]), float(q["x0"]), float(q["alpha"]), float(q["beta"]), float(q["gamma"]),

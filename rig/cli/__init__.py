@@ -24,7 +24,8 @@ COMMANDS: tuple[str, ...] = (
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every registered subcommand."""
     parser = argparse.ArgumentParser(
-        prog="rig", description="Damper dynamometer: run, fit, simulate and diagnose MR damper tests."
+        prog="rig",
+        description="Damper dynamometer: run, fit, simulate and diagnose MR damper tests.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
