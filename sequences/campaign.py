@@ -1,0 +1,290 @@
+"""Campaign files: the current x frequency test matrix as data.
+
+A campaign is a TOML file (keys carry their units)::
+
+    name = "identification"
+    amplitude_mm = 25.4
+    currents_A = [0.0, 0.2, 0.4]
+    frequencies_Hz = [1.0, 2.0, 3.0]
+    settle_cycles = 3
+    record_cycles = 5
+    order = "as_listed"            # or "random" (needs seed) or "reference"
+    cooling_pause_s = 10.0
+
+    [[current_steps]]              # optional current-step tests, run after the matrix
+    from_A = 0.0
+    to_A = 1.0
+    frequency_Hz = 2.0
+    duration_s = 2.0
+
+:func:`load_campaign` validates it into a :class:`Campaign` (unknown keys are refused) and
+:meth:`Campaign.tests` expands it into the run order as frozen :class:`TestSpec` s.
+
+Order
+    ``as_listed``: currents outer, frequencies inner, each as written.
+    ``random``: the same tests shuffled by ``random.Random(seed)``; the same seed gives the same
+    order on every machine and Python version.
+    ``reference``: the matrix as listed, with a reference test (``reference_current_A``,
+    ``reference_frequency_Hz``) run first, after every ``reference_every`` matrix tests, and
+    last, so drift of the damper over the campaign can be tracked.
+Current steps run after the matrix tests. A step test settles ``settle_cycles`` at ``from_A``,
+then the current is switched to ``to_A`` at the first recorded sample and ``duration_s`` of
+motion is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from rig.errors import ConfigError
+
+TestKind = Literal["matrix", "reference", "current_step"]
+
+M = TypeVar("M", bound=BaseModel)
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """One test of a campaign in run order, SI units.
+
+    ``test_id`` is stable across runs of the same campaign file (it depends only on the test's
+    setpoints and, for repeats, on which repeat it is), so a resumed campaign can match tests.
+    For a current-step test ``current_a`` is the current after the step, ``step_from_a`` the
+    current before it and ``duration_s`` the recorded time; ``record_cycles`` is then the number
+    of whole or part cycles that time spans.
+    """
+
+    __test__ = False  # not a pytest test class
+
+    test_id: str
+    index: int
+    current_a: float
+    frequency_hz: float
+    amplitude_m: float
+    settle_cycles: int
+    record_cycles: int
+    kind: TestKind = "matrix"
+    step_from_a: float | None = None
+    duration_s: float | None = None
+
+    @property
+    def record_s(self) -> float:
+        """Recorded time of the test [s]."""
+        if self.duration_s is not None:
+            return self.duration_s
+        return self.record_cycles / self.frequency_hz
+
+
+class CurrentStep(BaseModel):
+    """A current-step test: settle at ``from_A``, step to ``to_A``, record ``duration_s``."""
+
+    model_config = ConfigDict(extra="forbid")
+    from_A: float = Field(allow_inf_nan=False)
+    to_A: float = Field(allow_inf_nan=False)
+    frequency_Hz: float = Field(gt=0, allow_inf_nan=False)
+    duration_s: float = Field(gt=0, allow_inf_nan=False)
+    amplitude_mm: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+
+
+def _fmt(value: float) -> str:
+    """Setpoint for a test id: at least two decimals, more only when needed (1.125 -> 1.125)."""
+    s = f"{value:.4f}".rstrip("0")
+    whole, _, frac = s.partition(".")
+    return f"{whole}.{frac.ljust(2, '0')}"
+
+
+def matrix_id(current_a: float, frequency_hz: float) -> str:
+    """The id of a matrix test, e.g. ``I0.40A_f2.00Hz``."""
+    return f"I{_fmt(current_a)}A_f{_fmt(frequency_hz)}Hz"
+
+
+class Campaign(BaseModel):
+    """A characterisation campaign: a current x frequency matrix and how to run it."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1)
+    description: str = ""
+    amplitude_mm: float = Field(gt=0, allow_inf_nan=False)
+    currents_A: list[float] = Field(min_length=1)
+    frequencies_Hz: list[float] = Field(min_length=1)
+    settle_cycles: int = Field(default=3, ge=0)
+    record_cycles: int = Field(default=5, ge=1)
+    order: Literal["as_listed", "random", "reference"] = "as_listed"
+    seed: int | None = None
+    reference_every: int | None = Field(default=None, ge=1)
+    reference_current_A: float | None = Field(default=None, allow_inf_nan=False)
+    reference_frequency_Hz: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    cooling_pause_s: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+    current_steps: list[CurrentStep] = Field(default_factory=list)
+
+    @field_validator("currents_A")
+    @classmethod
+    def _currents(cls, v: list[float]) -> list[float]:
+        for x in v:
+            if not math.isfinite(x):
+                raise ValueError(f"every current must be a finite number of amperes, got {x}")
+        return _no_duplicates(v, "A")
+
+    @field_validator("frequencies_Hz")
+    @classmethod
+    def _frequencies(cls, v: list[float]) -> list[float]:
+        for x in v:
+            if not (math.isfinite(x) and x > 0):
+                raise ValueError(f"every frequency must be a positive number of hertz, got {x}")
+        return _no_duplicates(v, "Hz")
+
+    @model_validator(mode="after")
+    def _order_fields(self) -> Campaign:
+        if self.order == "random" and self.seed is None:
+            raise ValueError("field 'seed': required when order = \"random\" (an integer), "
+                             "so the order is reproducible and a campaign can be resumed")
+        if self.order == "reference":
+            for key in ("reference_every", "reference_current_A", "reference_frequency_Hz"):
+                if getattr(self, key) is None:
+                    raise ValueError(f"field '{key}': required when order = \"reference\"")
+        else:
+            for key in ("reference_every", "reference_current_A", "reference_frequency_Hz"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"field '{key}': only allowed when order = \"reference\" "
+                                     f"(order is \"{self.order}\")")
+        return self
+
+    @property
+    def amplitude_m(self) -> float:
+        """Displacement amplitude [m]."""
+        return self.amplitude_mm * 1e-3
+
+    def tests(self) -> list[TestSpec]:
+        """Every test in run order, indexed from 0."""
+        matrix = [(i, f) for i in self.currents_A for f in self.frequencies_Hz]
+        if self.order == "random":
+            random.Random(self.seed).shuffle(matrix)
+        plan: list[tuple[TestKind, float, float]] = [("matrix", i, f) for i, f in matrix]
+        if self.order == "reference":
+            assert self.reference_every is not None
+            assert self.reference_current_A is not None
+            assert self.reference_frequency_Hz is not None
+            ref: tuple[TestKind, float, float] = (
+                "reference", self.reference_current_A, self.reference_frequency_Hz
+            )
+            with_refs: list[tuple[TestKind, float, float]] = [ref]
+            for k, item in enumerate(plan, start=1):
+                with_refs.append(item)
+                if k % self.reference_every == 0 or k == len(plan):
+                    with_refs.append(ref)
+            plan = with_refs
+        out: list[TestSpec] = []
+        seen: dict[str, int] = {}
+        for kind, cur, freq in plan:
+            base = matrix_id(cur, freq)
+            if kind == "reference":
+                n = seen.get(base + "_ref", 0) + 1
+                seen[base + "_ref"] = n
+                tid = f"{base}_ref{n}"
+            else:
+                tid = base
+            out.append(TestSpec(
+                test_id=tid, index=len(out), current_a=float(cur), frequency_hz=float(freq),
+                amplitude_m=self.amplitude_m, settle_cycles=self.settle_cycles,
+                record_cycles=self.record_cycles, kind=kind,
+            ))
+        step_seen: dict[str, int] = {}
+        for st in self.current_steps:
+            base = f"step_I{_fmt(st.from_A)}A-{_fmt(st.to_A)}A_f{_fmt(st.frequency_Hz)}Hz"
+            n = step_seen.get(base, 0) + 1
+            step_seen[base] = n
+            amp = (st.amplitude_mm if st.amplitude_mm is not None else self.amplitude_mm) * 1e-3
+            out.append(TestSpec(
+                test_id=base if n == 1 else f"{base}_{n}", index=len(out),
+                current_a=st.to_A, frequency_hz=st.frequency_Hz, amplitude_m=amp,
+                settle_cycles=self.settle_cycles,
+                record_cycles=max(1, math.ceil(st.duration_s * st.frequency_Hz - 1e-9)),
+                kind="current_step", step_from_a=st.from_A, duration_s=st.duration_s,
+            ))
+        return out
+
+
+def _no_duplicates(values: list[float], unit: str) -> list[float]:
+    ids: dict[str, float] = {}
+    for x in values:
+        key = _fmt(x)
+        if key in ids:
+            raise ValueError(f"duplicate value {x} {unit} (same test id as {ids[key]} {unit}); "
+                             "each setpoint may appear once")
+        ids[key] = x
+    return values
+
+
+# ----------------------------------------------------------------------------- loading TOML
+
+
+def _loc(loc: tuple[int | str, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def validation_message(source: str, err: ValidationError) -> str:
+    """One line naming the file, the first offending field, what was expected and what was got."""
+    problems = []
+    for e in err.errors():
+        loc = _loc(tuple(e["loc"]))
+        msg = e["msg"]
+        if e["type"] == "value_error":
+            msg = str(e.get("ctx", {}).get("error", msg))
+        elif e["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif e["type"] == "missing":
+            msg = "required field is missing"
+        got = e.get("input")
+        show_got = e["type"] not in ("missing", "value_error") and not isinstance(
+            got, Mapping | list
+        )
+        text = f"field '{loc}': {msg}" if loc else msg
+        if show_got:
+            text += f" (got {got!r})"
+        problems.append(text)
+    more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+    return f"{source}: {problems[0]}{more}"
+
+
+def load_toml_model(path: str | Path, model: type[M]) -> M:
+    """Read a TOML file into a pydantic model; every problem is a :class:`ConfigError`."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{source}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{source}: cannot be read ({err})") from err
+    return parse_toml_model(source, text, model)
+
+
+def parse_toml_model(source: str, text: str, model: type[M]) -> M:
+    """Validate TOML text into a pydantic model; ``source`` names it in errors."""
+    try:
+        data: dict[str, Any] = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML ({err})") from None
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(validation_message(source, err)) from None
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Load and validate a campaign file; raises :class:`ConfigError` naming file and field."""
+    return load_toml_model(path, Campaign)
