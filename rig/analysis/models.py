@@ -169,13 +169,34 @@ def bouc_wen_state_run(
     )
 
 
-def bouc_wen(m: Motion, p: Mapping[str, float], periodic: bool = True, substeps: int = 1) -> Array:
+def bouc_wen_substeps(m: Motion, p: Mapping[str, float]) -> int:
+    """RK4 substeps per sample interval that keep the stiff z equation stable.
+
+    The fastest rate is that of the saturating z term, n (beta + gamma) |v| z_max^(n-1), with
+    z_max = (A / (beta + gamma))^(1/n), plus the coupling A alpha / (c0 + c1).
+    """
+    q = {**BOUC_WEN_FIXED, **p}
+    bg = max(q["beta"] + q["gamma"], 1e-30)
+    n = q["n"]
+    zmax = (q["A"] / bg) ** (1.0 / n)
+    vmax = float(np.max(np.abs(m.v))) if len(m.v) else 0.0
+    rate = n * bg * vmax * zmax ** (n - 1.0) + q["A"] * q["alpha"] / max(q["c0"] + q["c1"], 1e-30)
+    dt = float(np.max(np.diff(m.t))) if len(m.t) > 1 else 0.0
+    return int(min(256, max(1, math.ceil(dt * rate / 1.7))))
+
+
+def bouc_wen(
+    m: Motion, p: Mapping[str, float], periodic: bool = True, substeps: int | None = None
+) -> Array:
     """Modified Bouc-Wen force along a motion.
 
     With ``periodic`` (the motion is one or more whole cycles of a steady test) the model is run
     over the motion twice and the second pass is returned, so the internal state (y, z) starts
     on its periodic orbit rather than at rest; the first pass starts at y = x[0], z = 0.
+    ``substeps`` defaults to :func:`bouc_wen_substeps`.
     """
+    if substeps is None:
+        substeps = bouc_wen_substeps(m, p)
     if periodic:
         _, y, z = bouc_wen_state_run(m, p, y0=float(m.x[0]), z0=0.0, substeps=substeps)
         F, _, _ = bouc_wen_state_run(m, p, y0=y, z0=z, substeps=substeps)

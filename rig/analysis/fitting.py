@@ -1,0 +1,656 @@
+"""Identification of the damper models by constrained least squares (paper section VII).
+
+The cost is the paper's: the sum of squared force errors over the samples (eqs 24-25), subject
+to positive parameters and Cpr > Cpo. Every fit is robust without manual initial conditions:
+
+1. data-driven first estimates (the postyield asymptote, the preyield slope);
+2. parameters that enter linearly (damping coefficients, yield forces, stiffnesses, the force
+   offset) are solved exactly for any value of the shape parameters (variable projection);
+3. a small multi-start over the nonlinear shape parameters (yield velocity, smoothing widths,
+   preyield hysteresis width), evaluated on the projected cost;
+4. a bounded polish of all parameters together (Levenberg-Marquardt with analytic Jacobians for
+   the paper's models; trust-region reflective for Bouc-Wen).
+
+Every fit returns a :class:`FitResult`: parameters in SI, the force error of eq (27), the damping
+error (model against measured Ceq), standard errors where estimable, a success flag and message.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from rig.analysis.linear import cycle_energy
+from rig.analysis.models import BOUC_WEN_FIXED, MODELS, Motion, bouc_wen, hysteretic_biviscous
+
+Array = np.ndarray
+
+
+# ----------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The outcome of one model fit."""
+
+    model: str
+    params: dict[str, float]
+    offset_N: float
+    cost: float
+    force_error: float
+    damping_error: float
+    Ceq_model: float
+    Ceq_measured: float
+    converged: bool
+    message: str
+    stderr: dict[str, float] | None = None
+    nfev: int = 0
+    time_s: float = 0.0
+    n_samples: int = 0
+
+    def predict(self, motion: Motion) -> Array:
+        """Model force along a motion, offset included."""
+        return MODELS[self.model].force(motion, self.params) + self.offset_N
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON form used by ``rig fit --json``."""
+        return {
+            "params": dict(self.params),
+            "offset_N": self.offset_N,
+            "force_error": self.force_error,
+            "damping_error": self.damping_error,
+            "Ceq_model_Ns_m": self.Ceq_model,
+            "converged": self.converged,
+            "message": self.message,
+            "stderr": dict(self.stderr) if self.stderr is not None else None,
+            "cost": self.cost,
+            "nfev": self.nfev,
+            "time_s": self.time_s,
+        }
+
+
+@dataclass(frozen=True)
+class FitData:
+    """What a fit needs: the kinematics, the measured force and the test frequency."""
+
+    motion: Motion
+    F: Array
+    frequency_hz: float
+    amplitude_m: float
+    periodic: bool = True  # the motion spans whole cycles of a steady test
+    Ceq: float = field(default=math.nan)
+
+    @staticmethod
+    def build(motion: Motion, F: Array, frequency_hz: float, amplitude_m: float) -> FitData:
+        """Assemble fit data and compute the measured Ceq once."""
+        ceq = equivalent_damping(motion, F, frequency_hz, amplitude_m)
+        return FitData(motion, np.asarray(F, dtype=float), frequency_hz, amplitude_m, True, ceq)
+
+
+def equivalent_damping(motion: Motion, F: Array, frequency_hz: float, amplitude_m: float) -> float:
+    """Ceq = E / (pi Omega X0^2) over the whole cycles of the motion (eqs 2-3)."""
+    period = 1.0 / frequency_hz
+    t = motion.t
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round((t[-1] - t[0] + dt) / period)))
+    E = cycle_energy(t, F, motion.v, n * period) / n
+    omega = 2.0 * math.pi * frequency_hz
+    return E / (math.pi * omega * amplitude_m**2)
+
+
+def force_error(F: Array, Fhat: Array) -> float:
+    """Eq (27): RMS force error normalised by the maximum measured force."""
+    fmax = float(np.max(np.abs(F)))
+    return float(np.sqrt(np.mean((F - Fhat) ** 2)) / fmax) if fmax > 0 else math.nan
+
+
+def effective_samples(r: Array) -> float:
+    """Effective number of independent residuals under an AR(1) approximation."""
+    n = len(r)
+    rc = r - r.mean()
+    den = float(rc @ rc)
+    if den <= 0 or n < 3:
+        return float(n)
+    rho = float(rc[:-1] @ rc[1:]) / den
+    rho = min(max(rho, 0.0), 0.999)
+    return max(2.0, n * (1.0 - rho) / (1.0 + rho))
+
+
+def _stderr(J: Array, r: Array, names: Sequence[str]) -> dict[str, float] | None:
+    """Standard errors from the Jacobian, with the residual variance on effective samples."""
+    n, p = J.shape
+    neff = effective_samples(r)
+    if neff <= p + 1:
+        return None
+    try:
+        JtJ = J.T @ J
+        cond = np.linalg.cond(JtJ)
+        if not np.isfinite(cond) or cond > 1e14:
+            return None
+        cov = np.linalg.inv(JtJ) * float(r @ r) / (neff - p) * (n / neff)
+    except np.linalg.LinAlgError:
+        return None
+    d = np.diag(cov)
+    if np.any(d < 0):
+        return None
+    return {k: float(math.sqrt(x)) for k, x in zip(names, d, strict=True)}
+
+
+def _finish(
+    model: str, data: FitData, params: dict[str, float], offset: float, converged: bool,
+    message: str, J: Array | None, names: Sequence[str], nfev: int, t0: float,
+) -> FitResult:
+    Fhat = MODELS[model].force(data.motion, params) + offset
+    r = data.F - Fhat
+    ceq_m = equivalent_damping(data.motion, Fhat, data.frequency_hz, data.amplitude_m)
+    derr = abs(ceq_m - data.Ceq) / abs(data.Ceq) if data.Ceq else math.nan
+    se = _stderr(J, r, names) if J is not None else None
+    return FitResult(
+        model=model, params=params, offset_N=offset, cost=float(r @ r),
+        force_error=force_error(data.F, Fhat), damping_error=float(derr), Ceq_model=ceq_m,
+        Ceq_measured=data.Ceq, converged=converged, message=message, stderr=se, nfev=nfev,
+        time_s=time.perf_counter() - t0, n_samples=len(r),
+    )
+
+
+# ----------------------------------------------------------------------------- linear solves
+
+
+def _lsq_nonneg(A: Array, F: Array, free: Sequence[bool]) -> tuple[Array, float]:
+    """min ||A theta - F||^2 with theta_j >= 0 where not ``free``; exact for a few columns.
+
+    Solves the normal equations; if a constrained coefficient comes out negative, every subset
+    of constrained coefficients pinned at zero is tried and the best feasible one kept.
+    """
+    G = A.T @ A
+    b = A.T @ F
+    ff = float(F @ F)
+    p = len(b)
+    con = [j for j in range(p) if not free[j]]
+
+    def solve(active: Sequence[int]) -> tuple[Array, float] | None:
+        keep = [j for j in range(p) if j not in active]
+        th = np.zeros(p)
+        if keep:
+            Gk = G[np.ix_(keep, keep)]
+            try:
+                th[keep] = np.linalg.solve(Gk, b[keep])
+            except np.linalg.LinAlgError:
+                th[keep] = np.linalg.lstsq(Gk, b[keep], rcond=None)[0]
+        return th, ff - 2.0 * float(th @ b) + float(th @ G @ th)
+
+    sol = solve(())
+    assert sol is not None
+    th, cost = sol
+    if all(th[j] >= 0 for j in con):
+        return th, max(cost, 0.0)
+    best: tuple[Array, float] | None = None
+    for k in range(1, len(con) + 1):
+        for active in itertools.combinations(con, k):
+            s = solve(active)
+            if s is None:
+                continue
+            t_, c_ = s
+            if all(t_[j] >= -1e-12 for j in con) and (best is None or c_ < best[1]):
+                best = (np.where(np.array([j in con for j in range(p)]), np.maximum(t_, 0), t_), c_)
+        if best is not None:
+            break
+    if best is None:  # pragma: no cover - all-zero is always feasible
+        return np.zeros(p), ff
+    return best[0], max(best[1], 0.0)
+
+
+# ----------------------------------------------------------------------------- Bingham
+
+
+def fit_bingham(data: FitData, offset: bool = True) -> FitResult:
+    """Bingham plastic: Fy and Cpo enter linearly, so the constrained fit is exact."""
+    t0 = time.perf_counter()
+    v = data.motion.v
+    cols = [np.sign(v), v] + ([np.ones_like(v)] if offset else [])
+    A = np.column_stack(cols)
+    th, _ = _lsq_nonneg(A, data.F, [False, False, True][: A.shape[1]])
+    params = {"Fy": float(th[0]), "Cpo": float(th[1])}
+    return _finish("bingham", data, params, float(th[2]) if offset else 0.0, True,
+                   "exact linear least squares", A, ["Fy", "Cpo", "F0"][: A.shape[1]], 1, t0)
+
+
+# ----------------------------------------------------------------------------- biviscous family
+
+
+def _hbv_profile(
+    v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
+) -> tuple[Array, Array]:
+    """Projected cost over a grid of (dv, vy) for the (hysteretic) biviscous model.
+
+    For a fixed preyield shift ``dv`` and mean yield velocity ``vy`` the force is linear in
+    (Cpr, Cpo, F0): preyield samples (|v - s dv| <= vy, s = sgn(a)) give Cpr (v - s dv) +
+    Cpo s dv, postyield samples Cpr sgn(v) vy + Cpo (v - sgn(v) vy). Every entry of the normal
+    equations is a polynomial in (dv, vy) of ten sums over the preyield set; with the samples
+    sorted by |v - s dv| those sums are prefix sums, so a whole grid costs one sort per dv.
+    Infeasible cells (Cpo < 0, Cpr < Cpo, vy < dv) cost +inf.
+
+    Returns costs (len(dvs), len(vys)) and solutions (..., 3) = (Cpr, Cpo, F0).
+    """
+    nd, M, N = len(dvs), len(vys), len(v)
+    sig = np.sign(v)
+    Q = np.column_stack([np.ones(N), v, v * v, s * v, s, v * F, s * F, np.abs(v), sig, sig * F])
+    W = np.abs(v[None, :] - s[None, :] * dvs[:, None])  # (nd, N)
+    order = np.argsort(W, axis=1)
+    Ws = np.take_along_axis(W, order, axis=1)
+    C = np.zeros((nd, N + 1, 10))
+    np.cumsum(Q[order], axis=1, out=C[:, 1:, :])
+    # count of samples with W <= vy for every (row, vy): one searchsorted on stacked rows
+    big = float(Ws[:, -1].max() + vys[-1]) + 1.0
+    rows = np.arange(nd)[:, None] * big
+    k = np.searchsorted((Ws + rows).ravel(), (vys[None, :] + rows).ravel(), side="right")
+    k = k.reshape(nd, M) - np.arange(nd)[:, None] * N
+    S = C[np.arange(nd)[:, None], k]  # (nd, M, 10)
+    T = Q.sum(axis=0)
+    n, Sv, Sv2, Ssv, Ss, SvF, SsF, Sav, Ssig, SsigF = np.moveaxis(S, -1, 0)
+    n_post = N - n
+    post_v, post_v2, post_vF = T[1] - Sv, T[2] - Sv2, T[5] - SvF
+    post_av, post_sig, post_sigF = T[7] - Sav, T[8] - Ssig, T[9] - SsigF
+    vy = vys[None, :]
+    dv = dvs[:, None]
+    pre_uu = Sv2 - 2.0 * dv * Ssv + dv * dv * n
+    pre_us = Ssv - dv * n
+    pre_uF = SvF - dv * SsF
+    vy2n = vy * vy * n_post
+    Gaa = pre_uu + vy2n
+    Gab = dv * pre_us + vy * post_av - vy2n
+    Gbb = dv * dv * n + post_v2 - 2.0 * vy * post_av + vy2n
+    ga = pre_uF + vy * post_sigF
+    gb = dv * SsF + post_vF - vy * post_sigF
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if offset:
+            Gac = Sv - dv * Ss + vy * post_sig
+            Gbc = dv * Ss + post_v - vy * post_sig
+            Gcc = float(N)
+            gc = float(T[0] * 0.0 + F.sum())
+            c00 = Gbb * Gcc - Gbc * Gbc
+            c01 = Gac * Gbc - Gab * Gcc
+            c02 = Gab * Gbc - Gac * Gbb
+            c11 = Gaa * Gcc - Gac * Gac
+            c12 = Gab * Gac - Gaa * Gbc
+            c22 = Gaa * Gbb - Gab * Gab
+            det = Gaa * c00 + Gab * c01 + Gac * c02
+            A_ = (c00 * ga + c01 * gb + c02 * gc) / det
+            B_ = (c01 * ga + c11 * gb + c12 * gc) / det
+            C_ = (c02 * ga + c12 * gb + c22 * gc) / det
+            red = A_ * ga + B_ * gb + C_ * gc
+        else:
+            det = Gaa * Gbb - Gab * Gab
+            A_ = (Gbb * ga - Gab * gb) / det
+            B_ = (Gaa * gb - Gab * ga) / det
+            C_ = np.zeros_like(A_)
+            red = A_ * ga + B_ * gb
+    cost = float(F @ F) - red
+    bad = (~np.isfinite(cost)) | (B_ < 0) | (A_ < B_) | (vy < dv) | (n < 2) | (n_post < 2)
+    return np.where(bad, np.inf, cost), np.stack([A_, B_, C_], axis=-1)
+
+
+def _hbv_params(cpr: float, cpo: float, vy: float, dv: float) -> dict[str, float]:
+    d = cpr - cpo
+    return {"Fy": vy * d, "Cpo": cpo, "Cpr": cpr, "v0": dv * d / cpr if cpr > 0 else 0.0}
+
+
+def _hbv_jacobian(m: Motion, p: Mapping[str, float], offset: bool) -> Array:
+    """Analytic Jacobian of the hysteretic biviscous force w.r.t. (Fy, Cpo, Cpr, v0[, F0])."""
+    v = m.v
+    s = np.where(m.a >= 0.0, 1.0, -1.0)
+    pre = p["Cpr"] * (v - s * p["v0"])
+    lo = p["Cpo"] * v - p["Fy"]
+    hi = p["Cpo"] * v + p["Fy"]
+    in_pre = (pre >= lo) & (pre <= hi)
+    sig = np.where(pre > hi, 1.0, -1.0)
+    cols = [
+        np.where(in_pre, 0.0, sig),
+        np.where(in_pre, 0.0, v),
+        np.where(in_pre, v - s * p["v0"], 0.0),
+        np.where(in_pre, -s * p["Cpr"], 0.0),
+    ]
+    if offset:
+        cols.append(np.ones_like(v))
+    return np.column_stack(cols)
+
+
+def _decimate(n: int, target: int) -> slice:
+    return slice(None, None, max(1, n // target))
+
+
+def fit_hysteretic_biviscous(
+    data: FitData, offset: bool = True, hysteretic: bool = True
+) -> FitResult:
+    """Hysteretic biviscous (or, with ``hysteretic=False``, plain biviscous) fit.
+
+    The two shape parameters (mean yield velocity vy and preyield shift dv) are searched on a
+    coarse grid over a decimated cycle, then on a fine local grid over all samples; (Cpr, Cpo,
+    F0) are exact for every grid cell. Fy = vy (Cpr - Cpo) and v0 = dv (Cpr - Cpo) / Cpr follow
+    from eq (14).
+    """
+    t0 = time.perf_counter()
+    name = "hysteretic_biviscous" if hysteretic else "biviscous"
+    v = data.motion.v
+    s = np.where(data.motion.a >= 0.0, 1.0, -1.0)
+    F = data.F
+    vmax = float(np.max(np.abs(v)))
+    if vmax <= 0:
+        raise ValueError("no motion")
+    sl = _decimate(len(v), 200)
+    vys = vmax * np.geomspace(0.004, 0.95, 32)
+    dvs = vmax * np.linspace(0.0, 0.45, 12) if hysteretic else np.zeros(1)
+    cost, sol = _hbv_profile(v[sl], s[sl], F[sl], dvs, vys, offset)
+    nfev = cost.size
+    if not np.isfinite(cost.min()):
+        return _finish(name, data, _hbv_params(1.0, 0.0, float(vys[0]), 0.0), 0.0, False,
+                       "no feasible biviscous fit (Cpr > Cpo >= 0)", None, (), nfev, t0)
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    cpr, cpo, f0 = (float(q) for q in sol[i, j])
+    p = _hbv_params(cpr, cpo, float(vys[j]), float(dvs[i]))
+    # polish on every sample: Gauss-Newton on the piecewise-linear model re-assigns the samples
+    # to the preyield/postyield branches and solves again until nothing moves
+    names = ["Fy", "Cpo", "Cpr"] + (["v0"] if hysteretic else []) + (["F0"] if offset else [])
+    keep = [0, 1, 2] + ([3] if hysteretic else []) + ([4] if offset else [])
+    m = data.motion
+
+    def fun(q: Array) -> tuple[Array, Array]:
+        pp = {"Fy": q[0], "Cpo": q[1], "Cpr": q[2], "v0": q[3] if hysteretic else 0.0}
+        off = q[-1] if offset else 0.0
+        r = F - hysteretic_biviscous(m, pp) - off
+        return r, _hbv_jacobian(m, pp, True)[:, keep]
+
+    q0 = np.array([p["Fy"], p["Cpo"], p["Cpr"]] + ([p["v0"]] if hysteretic else [])
+                  + ([f0] if offset else []))
+    lower = np.array([0.0] * (len(q0) - (1 if offset else 0)) + ([-np.inf] if offset else []))
+    upper = np.full(len(q0), np.inf)
+    q, _, nf, conv, J = _lm(fun, q0, lower, upper, max_iter=10, tol=1e-6, max_inner=4)
+    nfev += nf
+    msg = "grid-projected least squares, polished"
+    if q[2] <= q[1]:  # the polish may not cross Cpr = Cpo; keep the projected solution
+        q, msg = q0, "grid-projected least squares"
+        J = fun(q0)[1]
+    out = {"Fy": float(q[0]), "Cpo": float(q[1]), "Cpr": float(q[2])}
+    if hysteretic:
+        out["v0"] = float(q[3])
+    return _finish(name, data, out, float(q[-1]) if offset else 0.0, True, msg, J, names,
+                   nfev, t0)
+
+
+def fit_biviscous(data: FitData, offset: bool = True) -> FitResult:
+    """Nonlinear biviscous fit (eqs 11-12)."""
+    return fit_hysteretic_biviscous(data, offset=offset, hysteretic=False)
+
+
+# ----------------------------------------------------------------------------- NVEP
+
+_NVEP_LIN = ("Kve", "Cve", "Cvi", "Fc")
+
+
+def _nvep_columns(m: Motion, vy: float, ey: float, ec: float, offset: bool) -> Array:
+    T = np.tanh((np.abs(m.v) - vy) / (4.0 * ey))
+    svi = 0.5 * (1.0 + T)
+    sve = 1.0 - svi
+    cols = [sve * m.x, sve * m.v, svi * m.v, np.tanh(m.v / (4.0 * ec))]
+    if offset:
+        cols.append(np.ones_like(m.v))
+    return np.column_stack(cols)
+
+
+def _nvep_projected(
+    m: Motion, F: Array, phi: tuple[float, float, float], offset: bool
+) -> tuple[float, Array]:
+    A = _nvep_columns(m, *phi, offset)
+    th, cost = _lsq_nonneg(A, F, [False] * 4 + ([True] if offset else []))
+    return cost, th
+
+
+def _nvep_resid_jac(
+    m: Motion, F: Array, q: Array, offset: bool
+) -> tuple[Array, Array]:
+    """Residual and Jacobian in the polish coordinates q = (Kve, Cve, Cvi, Fc, ln vy, ln ey,
+    ln ec[, F0])."""
+    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
+    vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
+    F0 = q[7] if offset else 0.0
+    x, v = m.x, m.v
+    g = (np.abs(v) - vy) / (4.0 * ey)
+    T = np.tanh(g)
+    svi = 0.5 * (1.0 + T)
+    sve = 1.0 - svi
+    dS = 0.5 * (1.0 - T * T)
+    Sc = np.tanh(v / (4.0 * ec))
+    fve = Kve * x + Cve * v
+    diff = Cvi * v - fve
+    Fhat = sve * fve + svi * Cvi * v + Sc * Fc + F0
+    cols = [
+        sve * x, sve * v, svi * v, Sc,
+        diff * dS * (-vy / (4.0 * ey)),          # d/d ln vy
+        diff * dS * (-g),                        # d/d ln ey
+        Fc * (1.0 - Sc * Sc) * (-v / (4.0 * ec)),  # d/d ln ec
+    ]
+    if offset:
+        cols.append(np.ones_like(v))
+    return F - Fhat, np.column_stack(cols)
+
+
+def _lm(
+    fun: Callable[[Array], tuple[Array, Array]], q0: Array, lower: Array, upper: Array,
+    max_iter: int = 60, tol: float = 1e-10, max_inner: int = 12,
+) -> tuple[Array, float, int, bool, Array]:
+    """Projected Levenberg-Marquardt for min ||r(q)||^2 within box bounds."""
+    q = np.clip(q0, lower, upper)
+    r, J = fun(q)
+    cost = float(r @ r)
+    lam = 1e-3
+    nfev = 1
+    converged = False
+    for _ in range(max_iter):
+        JtJ = J.T @ J
+        g = J.T @ r
+        dscale = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
+        improved = False
+        for _ in range(max_inner):
+            A = JtJ + lam * np.diag(dscale**2)
+            try:
+                step = np.linalg.solve(A, g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            qn = np.clip(q + step, lower, upper)
+            rn, Jn = fun(qn)
+            nfev += 1
+            cn = float(rn @ rn)
+            if cn < cost:
+                rel = (cost - cn) / max(cost, 1e-300)
+                q, r, J, cost = qn, rn, Jn, cn
+                lam = max(lam / 3.0, 1e-12)
+                improved = True
+                if rel < tol:
+                    converged = True
+                break
+            lam *= 4.0
+        if not improved:
+            converged = True  # no descent direction left within the bounds
+            break
+        if converged:
+            break
+    return q, cost, nfev, converged, J
+
+
+def nvep_initial(data: FitData) -> dict[str, float]:
+    """Data-driven first estimates via the hysteretic biviscous fit (paper eq 26 in spirit)."""
+    hb = fit_hysteretic_biviscous(data, offset=True)
+    vmax = float(np.max(np.abs(data.motion.v)))
+    d = hb.params["Cpr"] - hb.params["Cpo"]
+    vy = hb.params["Fy"] / d if d > 0 else 0.1 * vmax
+    return {"vy": float(np.clip(vy, 0.005 * vmax, 0.9 * vmax)), "v0": hb.params["v0"],
+            "Cpo": hb.params["Cpo"], "Fy": hb.params["Fy"], "vmax": vmax}
+
+
+def fit_nvep(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
+    """NVEP fit: multi-start over (vy, eps_y, eps_c) on the projected cost, then a joint polish."""
+    t0 = time.perf_counter()
+    m, F = data.motion, data.F
+    init = nvep_initial(data)
+    vmax = init["vmax"]
+    sl = _decimate(len(F), 500)
+    md = Motion(m.t[sl], m.x[sl], m.v[sl], m.a[sl])
+    Fd = F[sl]
+    vy0 = init["vy"]
+    cands: list[tuple[float, tuple[float, float, float], Array]] = []
+    nfev = 0
+    for fy in (0.5, 1.0, 2.0):
+        for ey in (0.01, 0.04, 0.15):
+            for ec in (0.003, 0.015, 0.06):
+                phi = (min(vy0 * fy, 0.95 * vmax), ey * vmax, ec * vmax)
+                c, th = _nvep_projected(md, Fd, phi, offset)
+                cands.append((c, phi, th))
+                nfev += 1
+    cands.sort(key=lambda z: z[0])
+    lower = np.array([0.0, 0.0, 0.0, 0.0, math.log(1e-4 * vmax), math.log(1e-5 * vmax),
+                      math.log(1e-5 * vmax)] + ([-np.inf] if offset else []))
+    upper = np.array([np.inf] * 4 + [math.log(2.0 * vmax), math.log(vmax), math.log(vmax)]
+                     + ([np.inf] if offset else []))
+    best: tuple[float, Array, bool, Array] | None = None
+
+    def fun(q: Array) -> tuple[Array, Array]:
+        return _nvep_resid_jac(m, F, q, offset)
+
+    for c, phi, _ in cands[:starts]:
+        _, th = _nvep_projected(m, F, phi, offset)
+        q0 = np.concatenate([th[:4], np.log(phi), th[4:5] if offset else []])
+        q, cost, nf, conv, J = _lm(fun, q0, lower, upper)
+        nfev += nf
+        if best is None or cost < best[0]:
+            best = (cost, q, conv, J)
+    assert best is not None
+    _, q, conv, J = best
+    params = {"Kve": float(q[0]), "Cve": float(q[1]), "Cvi": float(q[2]), "Fc": float(q[3]),
+              "vy": math.exp(q[4]), "eps_y": math.exp(q[5]), "eps_c": math.exp(q[6])}
+    # Jacobian in SI coordinates for the standard errors (chain rule for the log parameters)
+    Jsi = J.copy()
+    Jsi[:, 4] /= params["vy"]
+    Jsi[:, 5] /= params["eps_y"]
+    Jsi[:, 6] /= params["eps_c"]
+    names = [*_NVEP_LIN, "vy", "eps_y", "eps_c"] + (["F0"] if offset else [])
+    return _finish("nvep", data, params, float(q[7]) if offset else 0.0, conv,
+                   "converged" if conv else "iteration limit reached", Jsi, names, nfev, t0)
+
+
+# ----------------------------------------------------------------------------- Bouc-Wen
+
+_BW_FREE = ("alpha", "beta", "gamma", "c0", "c1", "k0", "k1")
+
+
+def bouc_wen_initial(data: FitData) -> dict[str, float]:
+    """First estimates from the hysteretic biviscous fit.
+
+    Postyield the internal variable saturates at z_max = (A / (beta + gamma))^(1/n): then the
+    postyield slope is c0 c1 / (c0 + c1) (= Cpo) and the yield force c1 alpha z_max / (c0 + c1)
+    (= Fy); preyield the damping tends to c1 (= Cpr). z saturates after a displacement of about
+    z_max / A past a reversal, which the yield velocity fixes for a sine.
+    """
+    hb = fit_hysteretic_biviscous(data, offset=True).params
+    A, n = BOUC_WEN_FIXED["A"], BOUC_WEN_FIXED["n"]
+    omega = 2.0 * math.pi * data.frequency_hz
+    X = data.amplitude_m
+    cpr, cpo = max(hb["Cpr"], 2.0 * hb["Cpo"] + 1.0), max(hb["Cpo"], 1.0)
+    c1 = cpr
+    c0 = cpo * c1 / (c1 - cpo)
+    vy = hb["Fy"] / max(hb["Cpr"] - hb["Cpo"], 1e-9)
+    dy = float(np.clip(vy**2 / (2.0 * X * omega**2), 1e-3 * X, 0.3 * X))
+    zmax = A * dy
+    beta = A / (2.0 * zmax**n)
+    alpha = max(hb["Fy"], 1.0) * (c0 + c1) / (c1 * zmax)
+    return {"alpha": alpha, "beta": beta, "gamma": beta, "c0": c0, "c1": c1, "k0": 0.0,
+            "k1": 0.0}
+
+
+def fit_bouc_wen(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
+    """Modified Bouc-Wen fit (A = 301 and n = 2 fixed, x0 = 0; the offset takes k1 x0)."""
+    t0 = time.perf_counter()
+    m, F = data.motion, data.F
+    p0 = bouc_wen_initial(data)
+    fscale = float(np.max(np.abs(F))) or 1.0
+    xs = max(data.amplitude_m, 1e-6)
+    # coordinates: log of the positive shape/damping parameters, scaled stiffnesses, offset
+    logk = ("alpha", "beta", "gamma", "c0", "c1")
+
+    def unpack(q: Array) -> tuple[dict[str, float], float]:
+        p = {k: math.exp(q[i]) for i, k in enumerate(logk)}
+        p["k0"] = q[5] * fscale / xs
+        p["k1"] = q[6] * fscale / xs
+        return p, (q[7] * fscale if offset else 0.0)
+
+    def resid(q: Array) -> Array:
+        p, f0 = unpack(q)
+        return (bouc_wen(m, p, periodic=data.periodic) + f0 - F) / fscale
+
+    best = None
+    nfev = 0
+    for scale in (1.0, 0.2, 5.0)[:starts]:
+        q0 = np.array([math.log(p0["alpha"] * scale ** 0.5), math.log(p0["beta"] * scale),
+                       math.log(p0["gamma"] * scale), math.log(p0["c0"]), math.log(p0["c1"]),
+                       0.0, 0.0] + ([0.0] if offset else []))
+        lo = np.array([-np.inf] * 5 + [0.0, 0.0] + ([-np.inf] if offset else []))
+        hi = np.array([np.inf] * 5 + [np.inf, np.inf] + ([np.inf] if offset else []))
+        try:
+            res = least_squares(resid, q0, bounds=(lo, hi), method="trf", x_scale="jac",
+                                max_nfev=200, ftol=1e-9, xtol=1e-9)
+        except (ValueError, FloatingPointError):
+            continue
+        nfev += int(res.nfev)
+        if best is None or res.cost < best.cost:
+            best = res
+    if best is None:
+        return _finish("bouc_wen", data, {**BOUC_WEN_FIXED, **p0}, 0.0, False,
+                       "no start could be integrated", None, (), nfev, t0)
+    p, f0 = unpack(best.x)
+    params = {**p, **BOUC_WEN_FIXED}
+    params = {k: float(params[k]) for k in MODELS["bouc_wen"].params}
+    J = best.jac * fscale
+    # to SI coordinates
+    for i, k in enumerate(logk):
+        J[:, i] = J[:, i] / params[k]
+    J[:, 5] /= fscale / xs
+    J[:, 6] /= fscale / xs
+    if offset:
+        J[:, 7] /= fscale
+    names = [*logk, "k0", "k1"] + (["F0"] if offset else [])
+    return _finish("bouc_wen", data, params, f0, bool(best.success), str(best.message),
+                   J, names, nfev, t0)
+
+
+# ----------------------------------------------------------------------------- dispatch
+
+FITTERS: dict[str, Callable[..., FitResult]] = {
+    "bingham": fit_bingham,
+    "biviscous": fit_biviscous,
+    "hysteretic_biviscous": fit_hysteretic_biviscous,
+    "nvep": fit_nvep,
+    "bouc_wen": fit_bouc_wen,
+}
+
+
+def fit_model(name: str, data: FitData, offset: bool = True) -> FitResult:
+    """Fit one model by name."""
+    try:
+        fitter = FITTERS[name]
+    except KeyError:
+        raise ValueError(f"unknown model '{name}' (known: {', '.join(FITTERS)})") from None
+    return fitter(data, offset=offset)
+
+
+__all__ = [
+    "FITTERS", "FitData", "FitResult", "equivalent_damping", "fit_bingham", "fit_biviscous",
+    "fit_bouc_wen", "fit_hysteretic_biviscous", "fit_model", "fit_nvep", "force_error",
+    "hysteretic_biviscous",
+]

@@ -1,0 +1,70 @@
+"""Linear characterisation of one cycle: dissipated energy, Ceq, complex stiffness (eqs 2-8)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+Array = np.ndarray
+
+
+def cycle_energy(t: Array, F: Array, v: Array, period: float | None = None) -> float:
+    """Energy dissipated over one cycle, E = integral of F v dt (eq 2), trapezoidal rule.
+
+    With ``period`` the integral runs over exactly one period from ``t[0]`` (the last partial
+    sample interval is interpolated), so the sample grid does not bias E.
+    """
+    p = F * v
+    if period is None:
+        return float(np.trapezoid(p, t))
+    t_end = t[0] + period
+    k = int(np.searchsorted(t, t_end, side="right"))
+    if k >= len(t):
+        # extrapolate the last interval linearly
+        return float(np.trapezoid(p, t) + p[-1] * (t_end - t[-1]))
+    e = float(np.trapezoid(p[:k], t[:k]))
+    frac = (t_end - t[k - 1]) / (t[k] - t[k - 1])
+    p_end = p[k - 1] + frac * (p[k] - p[k - 1])
+    return e + 0.5 * (p[k - 1] + p_end) * (t_end - t[k - 1])
+
+
+def fundamental_coefficients(t: Array, y: Array, frequency_hz: float) -> tuple[float, float]:
+    """Cosine and sine coefficients of y at the frequency (least squares with an offset)."""
+    w = 2.0 * math.pi * frequency_hz
+    A = np.column_stack([np.cos(w * t), np.sin(w * t), np.ones_like(t)])
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return float(coef[0]), float(coef[1])
+
+
+@dataclass(frozen=True)
+class LinearCharacterisation:
+    """Equivalent viscous damping and complex stiffness of a cycle (SI units)."""
+
+    energy_J: float
+    Ceq_Ns_m: float
+    Kstorage_N_m: float
+    Kloss_N_m: float
+    amplitude_m: float
+
+    @property
+    def loss_factor(self) -> float:
+        """eta = K'' / K' (eq 4); inf when K' is zero."""
+        return self.Kloss_N_m / self.Kstorage_N_m if self.Kstorage_N_m != 0 else math.inf
+
+
+def characterise(t: Array, x: Array, v: Array, F: Array, frequency_hz: float) -> LinearCharacterisation:
+    """Energy (eq 2), Ceq (eq 3) and K', K'' (eq 7) over one cycle (or whole cycles)."""
+    period = 1.0 / frequency_hz
+    n_cycles = max(1, int(round((t[-1] - t[0] + np.median(np.diff(t))) / period)))
+    E = cycle_energy(t, F, v, period * n_cycles) / n_cycles
+    Xc, Xs = fundamental_coefficients(t, x, frequency_hz)
+    Fc, Fs = fundamental_coefficients(t, F, frequency_hz)
+    X2 = Xc * Xc + Xs * Xs
+    X0 = math.sqrt(X2)
+    omega = 2.0 * math.pi * frequency_hz
+    ceq = E / (math.pi * omega * X2) if X2 > 0 else math.nan
+    k1 = (Fc * Xc + Fs * Xs) / X2 if X2 > 0 else math.nan
+    k2 = (Fc * Xs - Fs * Xc) / X2 if X2 > 0 else math.nan
+    return LinearCharacterisation(E, ceq, k1, k2, X0)
