@@ -99,7 +99,7 @@ def equivalent_damping(motion: Motion, F: Array, frequency_hz: float, amplitude_
     period = 1.0 / frequency_hz
     t = motion.t
     dt = float(np.median(np.diff(t)))
-    n = max(1, int(round((t[-1] - t[0] + dt) / period)))
+    n = max(1, round((t[-1] - t[0] + dt) / period))
     E = cycle_energy(t, F, motion.v, n * period) / n
     omega = 2.0 * math.pi * frequency_hz
     return E / (math.pi * omega * amplitude_m**2)
@@ -164,7 +164,7 @@ def _finish(
 
 
 def _lsq_nonneg(A: Array, F: Array, free: Sequence[bool]) -> tuple[Array, float]:
-    """min ||A theta - F||^2 with theta_j >= 0 where not ``free``; exact for a few columns.
+    """Solve min ||A theta - F||^2 with theta_j >= 0 where not ``free``; exact for a few columns.
 
     Solves the normal equations; if a constrained coefficient comes out negative, every subset
     of constrained coefficients pinned at zero is tried and the best feasible one kept.
@@ -371,7 +371,7 @@ def fit_hysteretic_biviscous(
                   + ([f0] if offset else []))
     lower = np.array([0.0] * (len(q0) - (1 if offset else 0)) + ([-np.inf] if offset else []))
     upper = np.full(len(q0), np.inf)
-    q, _, nf, conv, J = _lm(fun, q0, lower, upper, max_iter=10, tol=1e-6, max_inner=4)
+    q, _, nf, _conv, J = _lm(fun, q0, lower, upper, max_iter=10, tol=1e-6, max_inner=4)
     nfev += nf
     msg = "grid-projected least squares, polished"
     if q[2] <= q[1]:  # the polish may not cross Cpr = Cpo; keep the projected solution
@@ -415,8 +415,10 @@ def _nvep_projected(
 def _nvep_resid_jac(
     m: Motion, F: Array, q: Array, offset: bool
 ) -> tuple[Array, Array]:
-    """Residual and Jacobian in the polish coordinates q = (Kve, Cve, Cvi, Fc, ln vy, ln ey,
-    ln ec[, F0])."""
+    """Residual and Jacobian in the polish coordinates.
+
+    q = (Kve, Cve, Cvi, Fc, ln vy, ln eps_y, ln eps_c[, F0]).
+    """
     Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
     vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
     F0 = q[7] if offset else 0.0
@@ -524,10 +526,10 @@ def fit_nvep(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
     def fun(q: Array) -> tuple[Array, Array]:
         return _nvep_resid_jac(m, F, q, offset)
 
-    for c, phi, _ in cands[:starts]:
+    for _c, phi, _ in cands[:starts]:
         _, th = _nvep_projected(m, F, phi, offset)
         q0 = np.concatenate([th[:4], np.log(phi), th[4:5] if offset else []])
-        q, cost, nf, conv, J = _lm(fun, q0, lower, upper)
+        q, cost, nf, conv, J = _lm(fun, q0, lower, upper, max_iter=80, tol=1e-7)
         nfev += nf
         if best is None or cost < best[0]:
             best = (cost, q, conv, J)

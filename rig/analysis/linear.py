@@ -22,8 +22,10 @@ def cycle_energy(t: Array, F: Array, v: Array, period: float | None = None) -> f
     t_end = t[0] + period
     k = int(np.searchsorted(t, t_end, side="right"))
     if k >= len(t):
-        # extrapolate the last interval linearly
-        return float(np.trapezoid(p, t) + p[-1] * (t_end - t[-1]))
+        # the record ends short of a whole period: extrapolate the last interval linearly
+        h = t_end - t[-1]
+        p_end = p[-1] + (p[-1] - p[-2]) * h / (t[-1] - t[-2])
+        return float(np.trapezoid(p, t) + 0.5 * (p[-1] + p_end) * h)
     e = float(np.trapezoid(p[:k], t[:k]))
     frac = (t_end - t[k - 1]) / (t[k] - t[k - 1])
     p_end = p[k - 1] + frac * (p[k] - p[k - 1])
@@ -50,14 +52,16 @@ class LinearCharacterisation:
 
     @property
     def loss_factor(self) -> float:
-        """eta = K'' / K' (eq 4); inf when K' is zero."""
+        """Loss factor eta = K'' / K' (eq 4); inf when K' is zero."""
         return self.Kloss_N_m / self.Kstorage_N_m if self.Kstorage_N_m != 0 else math.inf
 
 
-def characterise(t: Array, x: Array, v: Array, F: Array, frequency_hz: float) -> LinearCharacterisation:
+def characterise(
+    t: Array, x: Array, v: Array, F: Array, frequency_hz: float
+) -> LinearCharacterisation:
     """Energy (eq 2), Ceq (eq 3) and K', K'' (eq 7) over one cycle (or whole cycles)."""
     period = 1.0 / frequency_hz
-    n_cycles = max(1, int(round((t[-1] - t[0] + np.median(np.diff(t))) / period)))
+    n_cycles = max(1, round((t[-1] - t[0] + np.median(np.diff(t))) / period))
     E = cycle_energy(t, F, v, period * n_cycles) / n_cycles
     Xc, Xs = fundamental_coefficients(t, x, frequency_hz)
     Fc, Fs = fundamental_coefficients(t, F, frequency_hz)

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -26,7 +27,7 @@ def _rough_frequency(t: Array, x: Array) -> float:
     dt = float(np.median(np.diff(t)))
     xc = x - np.mean(x)
     n = len(xc)
-    nfft = 1 << int(math.ceil(math.log2(max(n, 8) * 4)))
+    nfft = 1 << math.ceil(math.log2(max(n, 8) * 4))
     spec = np.abs(np.fft.rfft(xc * np.hanning(n), nfft))
     freqs = np.fft.rfftfreq(nfft, dt)
     lo = max(1, int(np.searchsorted(freqs, 1.5 / (t[-1] - t[0]))))
@@ -58,7 +59,7 @@ def refine_frequency(t: Array, x: Array, f0: float) -> float:
 def envelope(t: Array, x: Array, f: float) -> tuple[Array, Array]:
     """Local mean and fundamental amplitude of x, both averaged over one period."""
     dt = float(np.median(np.diff(t)))
-    n = max(3, int(round(1.0 / (f * dt))))
+    n = max(3, round(1.0 / (f * dt)))
     kernel = np.ones(min(n, len(x)))
     norm = np.convolve(np.ones(len(x)), kernel, mode="same")  # fewer samples near the ends
     mid = np.convolve(x, kernel, mode="same") / norm
@@ -120,15 +121,15 @@ def steady_window(
     periodicity = 1.0 - float(np.sum((xs - B @ coef) ** 2)) / var if var > 0 else 0.0
     if periodicity < min_periodicity:
         raise AnalysisError(
-            f"record is not periodic: the fundamental at {f:.3g} Hz explains only "
+            f"not a sinusoidal test: a sine at {f:.3g} Hz explains only "
             f"{100 * periodicity:.0f}% of the displacement variance (need "
-            f"{100 * min_periodicity:.0f}%); rig analyses sinusoidal tests"
+            f"{100 * min_periodicity:.0f}%)"
         )
     y = x - mid
     up = np.flatnonzero((y[:-1] < 0.0) & (y[1:] >= 0.0)) + 1
     period = 1.0 / f
     cand: list[tuple[int, int, float]] = []
-    for a, b in zip(up[:-1], up[1:], strict=True):
+    for a, b in itertools.pairwise(up):
         dur = t[b] - t[a]
         if abs(dur - period) > 0.1 * period:
             continue

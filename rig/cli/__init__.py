@@ -16,7 +16,7 @@ from rig.errors import RigError
 
 # Modules that register a subcommand; add one line per new command.
 COMMANDS: tuple[str, ...] = (
-
+    "rig.cli.fit",
     "sim.cli",
 )
 
