@@ -3,12 +3,16 @@
 import math
 
 import numpy as np
+from analysis_synth import sine_motion
 
 from rig.analysis.models import (
-    Motion, biviscous, bouc_wen, hysteretic_biviscous, nvep, yield_velocities,
+    Motion,
+    biviscous,
+    bouc_wen,
+    hysteretic_biviscous,
+    nvep,
+    yield_velocities,
 )
-
-from analysis_synth import sine_motion
 
 
 def test_bingham_is_eq_10(motion: Motion) -> None:
@@ -53,10 +57,9 @@ def test_nvep_limits_eq_23(motion: Motion) -> None:
     slow = np.abs(motion.v) < 0.04
     np.testing.assert_allclose(F[fast], 2e3 * motion.v[fast] + 700 * np.sign(motion.v[fast]),
                                rtol=1e-6)
-    np.testing.assert_allclose(
-        F[slow & (np.abs(motion.v) > 1e-3)],
-        (3e4 * motion.x + 5e3 * motion.v + 700 * np.sign(motion.v))[slow & (np.abs(motion.v) > 1e-3)],
-        rtol=1e-6)
+    sel = slow & (np.abs(motion.v) > 1e-3)
+    want = 3e4 * motion.x + 5e3 * motion.v + 700 * np.sign(motion.v)
+    np.testing.assert_allclose(F[sel], want[sel], rtol=1e-6)
 
 
 def test_bouc_wen_pure_viscous_limit_and_convergence() -> None:
