@@ -107,7 +107,7 @@ def predict_test(pmap: ParameterMap, test: TestAnalysis) -> Prediction:
     p = pmap.predict(test.current_a, test.frequency_hz)
     Fhat = MODELS[pmap.model].force(test.motion, p)
     Fhat = Fhat + float(np.mean(test.F) - np.mean(Fhat))
-    ceq_hat = equivalent_damping(test.motion, Fhat, test.frequency_hz, test.amplitude_m)
+    ceq_hat = equivalent_damping(test.motion, Fhat, test.frequency_hz, test.linear.amplitude_m)
     ceq = test.linear.Ceq_Ns_m
     return Prediction(
         test.source, pmap.model, test.current_a, test.frequency_hz, p,

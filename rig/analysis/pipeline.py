@@ -42,7 +42,7 @@ class TestAnalysis:
     source: str
     frequency_hz: float
     frequency_nominal_hz: float | None
-    amplitude_m: float
+    amplitude_m: float  # half the peak-to-peak displacement of the steady cycles
     amplitude_nominal_m: float | None
     current_a: float | None
     current_source: str  # "measured" (I_A channel), "nominal" (metadata) or "unknown"
@@ -121,7 +121,7 @@ def prepare_test(rec: Recording) -> TestAnalysis:
         temp = rec.meta_float("temperature_C")
     return TestAnalysis(
         source=rec.source, frequency_hz=win.frequency_hz,
-        frequency_nominal_hz=_nominal(rec, "frequency_Hz"), amplitude_m=whole.amplitude_m,
+        frequency_nominal_hz=_nominal(rec, "frequency_Hz"), amplitude_m=win.amplitude_m,
         amplitude_nominal_m=_nominal(rec, "amplitude_mm", 1e-3), current_a=current,
         current_source=csrc, temperature_c=temp, window=win, x_mid_m=x_mid, motion=motion, F=F,
         cycles=tuple(cycles), linear=whole, metadata=dict(rec.metadata),
@@ -145,12 +145,13 @@ def fit_test(
     integration is costly, to the middle steady cycle (as the source of the real data did).
     """
     fits: dict[str, FitResult] = {}
-    data = FitData.build(test.motion, test.F, test.frequency_hz, test.amplitude_m)
+    X0 = test.linear.amplitude_m  # fundamental amplitude, as in Ceq of the test (eq 3)
+    data = FitData.build(test.motion, test.F, test.frequency_hz, X0)
     for name in models:
         if name == "bouc_wen" and len(test.cycles) > 1:
             m1, F1 = middle_cycle(test)
-            fits[name] = fit_model(name, FitData.build(m1, F1, test.frequency_hz,
-                                                       test.amplitude_m), offset=offset)
+            fits[name] = fit_model(name, FitData.build(m1, F1, test.frequency_hz, X0),
+                                   offset=offset)
         else:
             fits[name] = fit_model(name, data, offset=offset)
     return TestAnalysis(**{**test.__dict__, "fits": fits})

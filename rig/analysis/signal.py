@@ -131,7 +131,7 @@ def steady_window(
     cand: list[tuple[int, int, float]] = []
     for a, b in itertools.pairwise(up):
         dur = t[b] - t[a]
-        if abs(dur - period) > 0.1 * period:
+        if abs(dur - period) > 0.03 * period:
             continue
         seg = x[a:b]
         cand.append((int(a), int(b), 0.5 * float(seg.max() - seg.min())))
@@ -155,7 +155,10 @@ def steady_window(
         else:
             runs.append([c])
     best = max(runs, key=len)
-    return SteadyWindow(f, plateau, tuple(best), periodicity)
+    # the frequency of the steady cycles alone (ramps bias a fit over the whole motion)
+    ss = slice(best[0][0], best[-1][1])
+    f_steady = refine_frequency(t[ss], x[ss], f)
+    return SteadyWindow(f_steady, plateau, tuple(best), periodicity)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,84 @@
+"""``rig fit`` end to end, as a user runs it (a subprocess, real files)."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rig.analysis.models import Motion, nvep
+from rig.recording import write_recording
+
+
+def rig(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "rig", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def make_test(folder: Path, current: float, freq: float, run: int, seed: int) -> Path:
+    fs, X = 1000.0, 0.0254
+    t = np.arange(0, 4 / freq, 1 / fs)
+    w = 2 * math.pi * freq
+    m = Motion(t, X * np.sin(w * t), X * w * np.cos(w * t), -X * w * w * np.sin(w * t))
+    p = {"Kve": 2e4, "Cve": 3e3, "Cvi": 1000 + 1500 * current, "Fc": 80 + 1200 * current,
+         "vy": 0.03, "eps_y": 0.005, "eps_c": 0.004}
+    F = nvep(m, p) + np.random.default_rng(seed).normal(0, 5, len(t))
+    return write_recording(folder / f"I{current:.1f}_f{freq:.2f}.csv", t,
+                           {"x_mm": m.x * 1e3, "F_N": F},
+                           {"frequency_Hz": freq, "current_A": current, "amplitude_mm": 25.4,
+                            "run_index": run})
+
+
+def test_fit_folder_writes_json_with_the_documented_keys(tmp_path: Path) -> None:
+    ident = tmp_path / "ident"
+    ident.mkdir()
+    run = 0
+    for i, cur in enumerate((0.0, 0.5, 1.0)):
+        for j, f in enumerate((1.0, 2.0, 3.0)):
+            make_test(ident, cur, f, run, 10 * i + j)
+            run += 1
+    val = tmp_path / "val"
+    val.mkdir()
+    make_test(val, 0.25, 1.5, 0, 99)
+    out = tmp_path / "fit.json"
+    r = rig("fit", str(ident), "--models", "bingham,hysteretic_biviscous,nvep", "--json",
+            str(out), "--validate", str(val), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc["tests"]) == 9
+    t0 = doc["tests"][0]
+    for k in ("source", "frequency_Hz", "current_A", "amplitude_m", "cycles", "energy_J",
+              "Ceq_Ns_m", "Kstorage_N_m", "Kloss_N_m", "models"):
+        assert k in t0
+    nv = t0["models"]["nvep"]
+    assert set(nv["params"]) == {"Kve", "Cve", "Cvi", "Fc", "vy", "eps_y", "eps_c"}
+    assert nv["converged"] is True and nv["force_error"] < 0.01
+    assert abs(t0["frequency_Hz"] - 1.0) < 1e-3 and abs(t0["amplitude_m"] - 0.0254) < 1e-4
+    pred = doc["validation"]["nvep"]["tests"][0]
+    assert pred["force_error"] < 0.05  # interpolated between the identified conditions
+    assert "force error" in r.stdout and "NVEP" in r.stdout
+
+
+def test_user_mistakes_give_one_line_and_no_traceback(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,x_mm,F_kg\n0,1,2\n")
+    r = rig("fit", str(bad), cwd=tmp_path)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert str(bad) in r.stderr and "unknown unit 'kg'" in r.stderr
+    r = rig("fit", str(tmp_path / "nope.csv"), cwd=tmp_path)
+    assert r.returncode == 2 and "no such file" in r.stderr
+    good = make_test(tmp_path, 0.5, 2.0, 0, 1)
+    r = rig("fit", str(good), "--models", "nvep,magic", cwd=tmp_path)
+    assert r.returncode == 2 and "unknown model 'magic'" in r.stderr
+
+
+def test_existing_output_is_not_overwritten(tmp_path: Path) -> None:
+    good = make_test(tmp_path, 0.5, 2.0, 0, 1)
+    out = tmp_path / "fit.json"
+    out.write_text("precious")
+    r = rig("fit", str(good), "--models", "bingham", "--json", str(out), cwd=tmp_path)
+    assert r.returncode == 2 and "already exists" in r.stderr
+    assert out.read_text() == "precious"
