@@ -17,6 +17,7 @@ from rig.errors import RigError
 # Modules that register a subcommand; add one line per new command.
 COMMANDS: tuple[str, ...] = (
     "rig.cli.fit",
+    "rig.cli.export",
     "sim.cli",
 )
 
