@@ -1,0 +1,252 @@
+"""Driver of the dyno's servo drive over Modbus (RTU or TCP), through a pymodbus client.
+
+The driver is handed a synchronous pymodbus client (``ModbusTcpClient`` or
+``ModbusSerialClient``, built by :func:`rig.wiring.open_actuator`) and the actuator section of the
+rig config. Every register it touches comes from the configured register map: it writes only
+the map's writable fields (enable, mode, amplitude, frequency, run, fault reset, heartbeat,
+watchdog timeout) and reads status, fault code and position, grouped into as few requests as
+the map allows. Sine setpoints are checked against ``[limits]`` and against what the registers
+can hold before anything is written.
+
+Faults become :mod:`rig.errors`, with the device named: no reply -> :class:`DeviceTimeout`
+(pymodbus has already retried ``retries`` times); a Modbus exception response ->
+:class:`ProtocolError` naming the exception code; the link failing -> :class:`LinkError`; a fault
+reported by the drive -> :class:`DeviceFault` carrying the drive's fault code. Reads are
+retried once after a link failure (pymodbus reconnects on the next request, and reading is
+safe); writes are not, except in :meth:`safe_state`, where stopping is always safe to repeat.
+
+The drive's watchdog stops it when the heartbeat register has not been written for the
+configured timeout; call :meth:`heartbeat` at least every ``heartbeat_period_s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
+
+from drivers.protocols import ActuatorStatus, RegisterClient
+from drivers.registers import ReadSpan, decode, encode, read_spans, status_flags, words_to_counts
+from rig.config import ActuatorConfig, Limits, RegisterField
+from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
+
+__all__ = ["EXCEPTION_NAMES", "ModbusActuator"]
+
+EXCEPTION_NAMES = {
+    1: "illegal function",
+    2: "illegal data address",
+    3: "illegal data value",
+    4: "server device failure",
+    5: "acknowledge",
+    6: "server device busy",
+    8: "memory parity error",
+    10: "gateway path unavailable",
+    11: "gateway target device failed to respond",
+}
+
+
+class ModbusActuator:
+    """The servo drive; implements :class:`drivers.protocols.Actuator`."""
+
+    def __init__(self, client: RegisterClient, config: ActuatorConfig, limits: Limits, *,
+                 name: str = "actuator") -> None:
+        self.name = name
+        self._c = client
+        self._cfg = config
+        self._map = config.registers
+        self._limits = limits
+        self._unit = config.unit_id
+        self._beat = 0
+        self._status_spans = read_spans({n: getattr(self._map, n)
+                                         for n in ("status", "fault_code", "position")})
+
+    @property
+    def heartbeat_period_s(self) -> float:
+        """Call :meth:`heartbeat` at least this often while the drive is enabled."""
+        return self._cfg.watchdog.period_s
+
+    # ------------------------------------------------------------------ commands
+
+    def initialize(self) -> ActuatorStatus:
+        """Arm the drive's watchdog (if it has the register), send a heartbeat, read status."""
+        if self._map.watchdog_timeout is not None:
+            self._write("watchdog_timeout", self._cfg.watchdog.timeout_s)
+        self.heartbeat()
+        return self.status()
+
+    def enable(self) -> None:
+        """Servo on (no motion until :meth:`start`)."""
+        self._write_raw("enable", self._cfg.values.enable_on)
+
+    def disable(self) -> None:
+        """Servo off."""
+        self._write_raw("enable", self._cfg.values.enable_off)
+
+    def set_sine(self, amplitude_m: float, frequency_hz: float) -> None:
+        """Sine mode with this amplitude [m] and frequency [Hz]; refused beyond the limits."""
+        self._limits.check_sine(amplitude_m, frequency_hz)
+        amp = encode(self._map.amplitude, amplitude_m, name=f"{self.name} amplitude")
+        freq = encode(self._map.frequency, frequency_hz, name=f"{self.name} frequency")
+        self._write_raw("mode", self._cfg.values.mode_sine)
+        self._write_words("amplitude", amp)
+        self._write_words("frequency", freq)
+
+    def start(self) -> None:
+        """Start the motion.
+
+        :class:`DeviceFault` if the drive reports a fault, :class:`ProtocolError` if it is not
+        ready (not enabled) or refuses.
+        """
+        st = self.check()
+        if not st.ready:
+            raise ProtocolError(self.name, "drive not ready to start (enable it first)")
+        self._write_raw("run", self._cfg.values.run_start)
+
+    def stop(self) -> None:
+        """Stop the motion (the drive ramps the amplitude down)."""
+        self._write_raw("run", self._cfg.values.run_stop)
+
+    def heartbeat(self) -> None:
+        """Write a new value to the heartbeat register."""
+        self._beat = (self._beat + 1) & 0xFFFF
+        self._write_raw("heartbeat", self._beat)
+
+    def reset_fault(self) -> None:
+        """Ask the drive to clear its latched fault."""
+        if self._map.fault_reset is None:
+            raise ProtocolError(self.name, "the register map has no fault_reset register")
+        self._write_raw("fault_reset", self._cfg.values.fault_reset)
+
+    def status(self) -> ActuatorStatus:
+        """Read status word, fault code and position."""
+        values: dict[str, list[int]] = {}
+        for span in self._status_spans:
+            regs = self._read_span(span)
+            for name in span.fields:
+                values[name] = span.slice(getattr(self._map, name), regs)
+        word = words_to_counts(self._map.status, values["status"])
+        flags = status_flags(word, self._cfg.status_bits)
+        code = words_to_counts(self._map.fault_code, values["fault_code"])
+        text = self._cfg.fault_codes.get(code, "no fault" if code == 0 else f"fault {code}")
+        return ActuatorStatus(
+            ready=flags["ready"], running=flags["running"], fault=flags["fault"],
+            at_limit=flags["at_limit"], fault_code=code, fault_text=text,
+            position_m=decode(self._map.position, values["position"]), status_word=word,
+        )
+
+    def check(self) -> ActuatorStatus:
+        """Read the status; :class:`DeviceFault` with the drive's code if it reports a fault."""
+        st = self.status()
+        if st.fault:
+            raise DeviceFault(self.name, f"drive fault {st.fault_code}: {st.fault_text}",
+                              code=st.fault_code)
+        return st
+
+    def safe_state(self) -> None:
+        """Stop and disable the drive, then confirm it is not running; works after a fault."""
+        errors: list[DeviceError] = []
+        for name, value in (("run", self._cfg.values.run_stop),
+                            ("enable", self._cfg.values.enable_off)):
+            try:
+                self._write_raw(name, value)
+            except LinkError:
+                try:  # the client reconnects on the next request; stopping is safe to repeat
+                    self._write_raw(name, value)
+                except DeviceError as err:
+                    errors.append(err)
+            except DeviceError as err:
+                errors.append(err)
+        try:
+            st = self.status()
+            if st.running:
+                errors.append(ProtocolError(self.name, "drive still reports running"))
+        except DeviceError as err:
+            errors.append(err)
+        if errors:
+            first = errors[0]
+            raise type(first)(self.name, f"safe state not confirmed: {first.problem}") from first
+
+    def close(self) -> None:
+        """Close the client's link (the drive's watchdog stops it if it was running)."""
+        self._c.close()
+
+    # ------------------------------------------------------------------ plumbing
+
+    def _field(self, name: str) -> RegisterField:
+        fld = self._map.writable().get(name)
+        if fld is None:
+            raise ProtocolError(self.name, f"{name!r} is not a writable register of the map")
+        return fld
+
+    def _write(self, name: str, value: float) -> None:
+        fld = self._field(name)
+        self._write_words(name, encode(fld, value, name=f"{self.name} {name}"))
+
+    def _write_raw(self, name: str, counts: int) -> None:
+        fld = self._field(name)
+        if fld.words != 1 or fld.signed:
+            raise ProtocolError(self.name, f"{name!r} must be one unsigned register")
+        self._write_words(name, [counts])
+
+    def _write_words(self, name: str, words: list[int]) -> None:
+        fld = self._field(name)
+        if len(words) != fld.words:
+            raise ProtocolError(self.name, f"{name!r} takes {fld.words} word(s)")
+        what = f"writing {name} (register {fld.address})"
+        if fld.words == 1:
+            self._call(what, lambda: self._c.write_register(fld.address, words[0],
+                                                            device_id=self._unit))
+        else:
+            self._call(what, lambda: self._c.write_registers(fld.address, words,
+                                                             device_id=self._unit))
+
+    def _read_span(self, span: ReadSpan) -> list[int]:
+        what = f"reading {', '.join(span.fields)} (registers {span.address}.." \
+               f"{span.address + span.count - 1})"
+        if span.table == "holding":
+            def fn() -> Any:
+                return self._c.read_holding_registers(span.address, count=span.count,
+                                                      device_id=self._unit)
+        else:
+            def fn() -> Any:
+                return self._c.read_input_registers(span.address, count=span.count,
+                                                    device_id=self._unit)
+        try:
+            rr = self._call(what, fn)
+        except LinkError:
+            rr = self._call(what, fn)  # reading is safe to retry on a fresh connection
+        regs = list(getattr(rr, "registers", []) or [])
+        if len(regs) < span.count:
+            raise ProtocolError(self.name, f"{what}: {len(regs)} registers in the reply, "
+                                           f"expected {span.count}")
+        return regs[:span.count]
+
+    def _call(self, what: str, fn: Callable[[], Any]) -> Any:
+        try:
+            rr = fn()
+        except ConnectionException as err:
+            raise LinkError(self.name, f"{what}: link lost ({_short(err)})") from err
+        except ModbusIOException as err:
+            if "No response" in str(err):
+                raise DeviceTimeout(self.name, f"{what}: no valid reply within "
+                                               f"{self._cfg.timeout_s:g} s") from err
+            raise ProtocolError(self.name, f"{what}: {_short(err)}") from err
+        except ModbusException as err:
+            raise ProtocolError(self.name, f"{what}: {_short(err)}") from err
+        except OSError as err:
+            raise LinkError(self.name, f"{what}: link lost ({err})") from err
+        if rr is None:
+            raise DeviceTimeout(self.name, f"{what}: no reply")
+        if rr.isError():
+            code = getattr(rr, "exception_code", None)
+            label = EXCEPTION_NAMES.get(code, "unknown") if isinstance(code, int) else "unknown"
+            raise ProtocolError(self.name, f"{what}: Modbus exception {code} ({label})")
+        return rr
+
+
+def _short(err: BaseException) -> str:
+    text = str(err).strip()
+    for prefix in ("Modbus Error: ", "[Connection] ", "[Input/Output] "):
+        text = text.replace(prefix, "")
+    return text.splitlines()[0] if text else type(err).__name__

@@ -1,0 +1,429 @@
+"""The servo drive emulator: a real pymodbus server (TCP on 127.0.0.1, or RTU on a pty).
+
+:class:`DriveModel` is the drive's behaviour at register level (no I/O): it holds exactly the
+registers of the rig config's register map (every other address answers "illegal data address";
+status, fault code and position are read-only), turns writes into plant commands, and computes
+the status word, fault code and measured position from the plant on every read.
+
+Behaviour: the drive runs the sine while enabled, in sine mode, started and fault-free. Start is
+refused (exception 3) unless it is ready; an amplitude beyond ``travel_limit_m`` is refused
+(exception 3). A fault (injected, or the watchdog expiring: no heartbeat write for the
+commanded watchdog timeout while enabled) stops the motion and latches the fault code until a
+fault reset. ``at_limit`` is set within 2 % of the travel limit.
+
+:class:`ActuatorEmulator` serves the model with pymodbus in a background thread with its own
+asyncio loop. Communication faults are injected in pymodbus's trace hooks: an exception response
+at chosen requests, silence (requests have no effect and get no answer), corrupted or
+truncated responses (RTU), and link outages (TCP: the server closes and stops listening; RTU:
+the pseudo-terminal is hung up), after which it comes back on the same address.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pymodbus.constants import ExcCodes
+from pymodbus.framer import FramerType
+from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+from pymodbus.simulator import DataType, SimData, SimDevice
+
+from rig.config import ActuatorConfig, RegisterField
+from sim.devices.config import ActuatorFaults, ActuatorSimConfig
+from sim.devices.pty import PtyPort
+from sim.devices.world import SimWorld
+
+__all__ = ["FAULT_WATCHDOG", "ActuatorEmulator", "DriveModel", "RequestRecord"]
+
+FAULT_WATCHDOG = 3
+_TICK_S = 0.01
+
+
+def _to_words(field: RegisterField, counts: int) -> list[int]:
+    counts = max(field.min_count, min(field.max_count, counts))
+    u = counts & ((1 << (16 * field.words)) - 1)
+    return [(u >> (16 * (field.words - 1 - i))) & 0xFFFF for i in range(field.words)]
+
+
+def _from_words(field: RegisterField, words: list[int]) -> int:
+    u = 0
+    for w in words:
+        u = (u << 16) | (w & 0xFFFF)
+    bits = 16 * field.words
+    if field.signed and u >= 1 << (bits - 1):
+        u -= 1 << bits
+    return u
+
+
+class DriveModel:
+    """The simulated drive at register level."""
+
+    def __init__(self, config: ActuatorConfig, world: SimWorld, sim: ActuatorSimConfig, *,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = config
+        self.map = config.registers
+        self.fields = self.map.fields()
+        self.world = world
+        self.sim = sim
+        self._monotonic = monotonic
+        self.raw: dict[int, int] = {a: 0 for f in self.fields.values() for a in f.addresses}
+        v = config.values
+        self._set_raw("enable", v.enable_off)
+        self._set_raw("mode", v.mode_idle)
+        self._set_raw("run", v.run_stop)
+        self.enabled = False
+        self.sine_mode = False
+        self.started = False
+        self.amplitude_m = 0.0
+        self.frequency_hz = 1.0
+        self.fault_code = 0
+        self.watchdog_timeout_s = 0.0
+        self.last_beat = monotonic()
+        self.injected_fault_done = False
+
+    # ------------------------------------------------------------------ registers
+
+    def _set_raw(self, name: str, counts: int) -> None:
+        fld = self.fields[name]
+        for a, w in zip(fld.addresses, _to_words(fld, counts), strict=True):
+            self.raw[a] = w
+
+    def _get_raw(self, name: str, raw: dict[int, int] | None = None) -> int:
+        fld = self.fields[name]
+        src = self.raw if raw is None else raw
+        return _from_words(fld, [src[a] for a in fld.addresses])
+
+    @property
+    def running(self) -> bool:
+        """Whether the sine is being executed."""
+        return self.enabled and self.sine_mode and self.started and self.fault_code == 0
+
+    def write(self, address: int, values: list[int]) -> ExcCodes | None:
+        """A write of ``values`` from ``address``; an exception code to refuse it."""
+        new = dict(self.raw)
+        for i, w in enumerate(values):
+            a = address + i
+            if a not in new:
+                return ExcCodes.ILLEGAL_ADDRESS
+            new[a] = int(w) & 0xFFFF
+        touched = {n for n, f in self.fields.items()
+                   if any(address <= a < address + len(values) for a in f.addresses)}
+        v = self.cfg.values
+        writable = set(self.map.writable())
+        if touched - writable:
+            return ExcCodes.ILLEGAL_ADDRESS
+        # validate everything before changing anything
+        amp = self._get_raw("amplitude", new) * self.map.amplitude.scale
+        if "amplitude" in touched and amp > self.sim.travel_limit_m:
+            return ExcCodes.ILLEGAL_VALUE
+        enable = self._get_raw("enable", new)
+        mode = self._get_raw("mode", new)
+        run = self._get_raw("run", new)
+        if "enable" in touched and enable not in (v.enable_on, v.enable_off):
+            return ExcCodes.ILLEGAL_VALUE
+        if "mode" in touched and mode not in (v.mode_idle, v.mode_sine):
+            return ExcCodes.ILLEGAL_VALUE
+        if "run" in touched:
+            if run not in (v.run_start, v.run_stop):
+                return ExcCodes.ILLEGAL_VALUE
+            if run == v.run_start and not (self.enabled or enable == v.enable_on):
+                return ExcCodes.ILLEGAL_VALUE
+            if run == v.run_start and self.fault_code:
+                return ExcCodes.ILLEGAL_VALUE
+        self.raw = new
+        if "heartbeat" in touched:
+            self.last_beat = self._monotonic()
+        if "watchdog_timeout" in touched and self.map.watchdog_timeout is not None:
+            self.watchdog_timeout_s = self._get_raw("watchdog_timeout") * \
+                self.map.watchdog_timeout.scale
+        if "fault_reset" in touched and self._get_raw("fault_reset") == v.fault_reset:
+            self.fault_code = 0
+            self.last_beat = self._monotonic()
+            self._set_raw("fault_reset", 0)
+        if "enable" in touched:
+            was = self.enabled
+            self.enabled = enable == v.enable_on
+            if self.enabled and not was:
+                self.last_beat = self._monotonic()
+            if not self.enabled:
+                self.started = False
+                self._set_raw("run", v.run_stop)
+        if "mode" in touched:
+            self.sine_mode = mode == v.mode_sine
+        if "run" in touched:
+            self.started = run == v.run_start
+        self.amplitude_m = self._get_raw("amplitude") * self.map.amplitude.scale
+        self.frequency_hz = self._get_raw("frequency") * self.map.frequency.scale
+        self._apply()
+        return None
+
+    def _apply(self) -> None:
+        freq = self.frequency_hz if self.frequency_hz > 0 else 1.0
+        self.world.set_drive(self.amplitude_m, freq, self.running)
+
+    def trip(self, code: int) -> None:
+        """Latch a fault: motion stops."""
+        if self.fault_code == 0:
+            self.fault_code = code
+            self.started = False
+            self._set_raw("run", self.cfg.values.run_stop)
+            self._apply()
+
+    def tick(self) -> None:
+        """Periodic checks: the watchdog and a fault scheduled in virtual time."""
+        if (self.enabled and self.watchdog_timeout_s > 0.0
+                and self._monotonic() - self.last_beat > self.watchdog_timeout_s):
+            self.trip(FAULT_WATCHDOG)
+        f = self.sim.faults
+        if (f.fault_at_s is not None and not self.injected_fault_done
+                and self.world.t >= f.fault_at_s):
+            self.injected_fault_done = True
+            self.trip(f.fault_code)
+
+    def refresh(self) -> dict[int, int]:
+        """Every mapped register as the drive reports it now."""
+        self.tick()
+        st = self.world.state()
+        bits = self.cfg.status_bits
+        at_limit = abs(st.x_m) >= 0.98 * self.sim.travel_limit_m
+        word = ((self.enabled and self.fault_code == 0) << bits.ready
+                | self.running << bits.running
+                | (self.fault_code != 0) << bits.fault
+                | at_limit << bits.at_limit)
+        self._set_raw("status", int(word))
+        self._set_raw("fault_code", self.fault_code)
+        self._set_raw("position", round(st.x_m / self.map.position.scale))
+        return self.raw
+
+    def simdevice_blocks(self) -> list[SimData]:
+        """The pymodbus register blocks: one per mapped field, read fields read-only."""
+        blocks = []
+        writable = self.map.writable()
+        for name, fld in sorted(self.fields.items(), key=lambda kv: kv[1].address):
+            blocks.append(SimData(fld.address, count=fld.words, values=0,
+                                  datatype=DataType.REGISTERS, readonly=name not in writable))
+        return blocks
+
+
+@dataclass(frozen=True)
+class RequestRecord:
+    """One request the drive received."""
+
+    index: int
+    function_code: int
+    address: int
+    count: int
+    values: tuple[int, ...]
+
+
+class ActuatorEmulator:
+    """The drive model behind a real pymodbus server, in its own thread and asyncio loop."""
+
+    def __init__(self, config: ActuatorConfig, world: SimWorld, sim: ActuatorSimConfig, *,
+                 directory: Path) -> None:
+        self.config = config
+        self.sim = sim
+        self.faults: ActuatorFaults = sim.faults
+        self.model = DriveModel(config, world, sim)
+        self.link = sim.link
+        self.host = "127.0.0.1"
+        self.port = 0
+        self.requests: list[RequestRecord] = []
+        self.count = 0
+        self.url = ""
+        self._directory = directory
+        self._silent_until = 0.0
+        self._down = False
+        self._suppress = False
+        self._excepted: set[int] = set()
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="sim-actuator",
+                                        daemon=True)
+        self._server: ModbusTcpServer | ModbusSerialServer | None = None
+        self._tick_task: asyncio.Task[None] | None = None
+        self._server_pty: PtyPort | None = None
+        self._client_pty: PtyPort | None = None
+        self.error: BaseException | None = None
+        self._device = SimDevice(id=config.unit_id, simdata=self.model.simdevice_blocks(),
+                                 action=self._action)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> None:
+        """Start the loop thread and the server; returns once it is listening."""
+        self._thread.start()
+        self._run(self._start()).result(10.0)
+
+    def close(self) -> None:
+        """Shut the server down, stop the loop and close everything it opened."""
+        if self._thread.is_alive():
+            try:
+                self._run(self._shutdown()).result(10.0)
+            finally:
+                self._loop.call_soon_threadsafe(self._loop.stop)
+                self._thread.join(10.0)
+        if not self._loop.is_closed() and not self._loop.is_running():
+            self._loop.close()
+        for pty in (self._server_pty, self._client_pty):
+            if pty is not None:
+                pty.close()
+
+    def _run(self, coro: Any) -> Future[Any]:
+        return asyncio.run_coroutine_threadsafe(coro, self._loop)
+
+    async def _start(self) -> None:
+        if self.link == "rtu":
+            self._server_pty = PtyPort(self._directory / "actuator-drive")
+            self._client_pty = PtyPort(self._directory / "actuator")
+            self.url = str(self._client_pty.path)
+            self._bridge_on()
+        await self._listen()
+        self._tick_task = asyncio.get_running_loop().create_task(self._ticker())
+
+    async def _listen(self) -> None:
+        if self.link == "tcp":
+            server: ModbusTcpServer | ModbusSerialServer = ModbusTcpServer(
+                self._device, address=(self.host, self.port),
+                trace_packet=self._trace_packet, trace_pdu=self._trace_pdu)
+            await server.serve_forever(background=True)
+            if self.port == 0:
+                sockets = server.transport.sockets  # type: ignore[attr-defined]
+                self.port = int(sockets[0].getsockname()[1])
+            self.url = f"{self.host}:{self.port}"
+        else:
+            assert self._server_pty is not None
+            server = ModbusSerialServer(
+                self._device, framer=FramerType.RTU, port=self._server_pty.tty_name,
+                baudrate=115200, trace_packet=self._trace_packet, trace_pdu=self._trace_pdu)
+            await server.serve_forever(background=True)
+        self._server = server
+
+    async def _shutdown(self) -> None:
+        if self._tick_task is not None:
+            self._tick_task.cancel()
+            try:
+                await self._tick_task
+            except asyncio.CancelledError:
+                pass
+        if self._server is not None:
+            await self._server.shutdown()
+            self._server = None
+        self._bridge_off()
+        current = asyncio.current_task()
+        pending = [t for t in asyncio.all_tasks() if t is not current]
+        for t in pending:
+            t.cancel()
+        await asyncio.gather(*pending, return_exceptions=True)
+
+    async def _ticker(self) -> None:
+        while True:
+            try:
+                self.model.tick()
+            except Exception as err:  # keep serving; the test or serve reports it
+                self.error = err
+            await asyncio.sleep(_TICK_S)
+
+    # ------------------------------------------------------------------ RTU bridge
+
+    def _bridge_on(self) -> None:
+        assert self._server_pty is not None and self._client_pty is not None
+        a, b = self._server_pty, self._client_pty
+        self._loop.add_reader(a.master_fd, self._pipe, a, b)
+        self._loop.add_reader(b.master_fd, self._pipe, b, a)
+
+    def _bridge_off(self) -> None:
+        for pty in (self._server_pty, self._client_pty):
+            if pty is not None and pty.up:
+                self._loop.remove_reader(pty.master_fd)
+
+    def _pipe(self, src: PtyPort, dst: PtyPort) -> None:
+        try:
+            data = os.read(src.master_fd, 4096)
+        except OSError:
+            return
+        if data and dst.up:
+            try:
+                os.write(dst.master_fd, data)
+            except OSError:
+                pass
+
+    # ------------------------------------------------------------------ faults
+
+    def _trace_pdu(self, sending: bool, pdu: Any) -> Any:
+        if sending:
+            return pdu
+        self.count += 1
+        k = self.count
+        regs = tuple(int(r) for r in (getattr(pdu, "registers", None) or ()))
+        self.requests.append(RequestRecord(k, int(pdu.function_code), int(pdu.address),
+                                           int(getattr(pdu, "count", 0) or 0), regs))
+        f = self.faults
+        now = time.monotonic()
+        self._suppress = False
+        if f.disconnect_after_requests is not None and k == f.disconnect_after_requests + 1:
+            self._suppress = True
+            self._loop.call_soon(lambda: self._loop.create_task(self._outage(f.disconnect_s)))
+        if f.silent_after_requests is not None and k == f.silent_after_requests + 1:
+            self._silent_until = now + f.silent_s
+        if now < self._silent_until or self._down:
+            self._suppress = True
+        if f.fault_after_requests is not None and k == f.fault_after_requests + 1:
+            self.model.trip(f.fault_code)
+        return pdu
+
+    def _trace_packet(self, sending: bool, data: bytes) -> bytes:
+        if not sending:
+            return data
+        if self._suppress:
+            return b""
+        k = self.count
+        if k in self.faults.corrupt_responses and data:
+            i = len(data) // 2
+            data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:]
+        if k in self.faults.drop_response_bytes and data:
+            data = data[:-1]
+        return data
+
+    async def _action(self, function_code: int, start_address: int, address: int, count: int,
+                      registers: list[int], set_values: list[int] | list[bool] | None,
+                      ) -> ExcCodes | None:
+        if self._suppress:
+            return ExcCodes.DEVICE_BUSY  # no effect; the reply is not sent either
+        k = self.count
+        if k in self.faults.exception_at_requests and k not in self._excepted:
+            self._excepted.add(k)
+            return ExcCodes(self.faults.exception_code)
+        if set_values is not None:
+            return self.model.write(address, [int(v) for v in set_values])
+        raw = self.model.refresh()
+        for a, w in raw.items():
+            i = a - start_address
+            if 0 <= i < len(registers):
+                registers[i] = w
+        return None
+
+    async def _outage(self, seconds: float) -> None:
+        self._down = True
+        if self.link == "tcp":
+            if self._server is not None:
+                await self._server.shutdown()
+                self._server = None
+            await asyncio.sleep(seconds)
+            await self._listen()
+        else:
+            assert self._client_pty is not None
+            pty = self._client_pty
+            self._loop.remove_reader(pty.master_fd)
+            pty.hangup()
+            await asyncio.sleep(seconds)
+            pty.restore()
+            assert self._server_pty is not None
+            self._loop.add_reader(pty.master_fd, self._pipe, pty, self._server_pty)
+        self._down = False
