@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from rig.analysis import kernels
 from rig.analysis.linear import cycle_energy
 from rig.analysis.models import BOUC_WEN_FIXED, MODELS, Motion, bouc_wen, hysteretic_biviscous
 
@@ -130,14 +131,12 @@ def _stderr(J: Array, r: Array, names: Sequence[str]) -> dict[str, float] | None
     if neff <= p + 1:
         return None
     try:
-        JtJ = J.T @ J
-        cond = np.linalg.cond(JtJ)
-        if not np.isfinite(cond) or cond > 1e14:
-            return None
-        cov = np.linalg.inv(JtJ) * float(r @ r) / (neff - p) * (n / neff)
+        w, V = np.linalg.eigh(J.T @ J)
     except np.linalg.LinAlgError:
         return None
-    d = np.diag(cov)
+    if not np.all(np.isfinite(w)) or w[0] <= 1e-14 * w[-1]:
+        return None
+    d = (V * V) @ (1.0 / w) * float(r @ r) / (neff - p) * (n / neff)
     if np.any(d < 0):
         return None
     return {k: float(math.sqrt(x)) for k, x in zip(names, d, strict=True)}
@@ -297,6 +296,11 @@ def _hbv_profile(
     return np.where(bad, np.inf, cost), np.stack([A_, B_, C_], axis=-1)
 
 
+_VY_GRID = np.geomspace(0.004, 0.95, 40)
+_DV_GRID = np.linspace(0.0, 0.45, 16)
+_DV_ZERO = np.zeros(1)
+
+
 def _hbv_params(cpr: float, cpo: float, vy: float, dv: float) -> dict[str, float]:
     d = cpr - cpo
     return {"Fy": vy * d, "Cpo": cpo, "Cpr": cpr, "v0": dv * d / cpr if cpr > 0 else 0.0}
@@ -344,10 +348,11 @@ def fit_hysteretic_biviscous(
     vmax = float(np.max(np.abs(v)))
     if vmax <= 0:
         raise ValueError("no motion")
-    sl = _decimate(len(v), 200)
-    vys = vmax * np.geomspace(0.004, 0.95, 32)
-    dvs = vmax * np.linspace(0.0, 0.45, 12) if hysteretic else np.zeros(1)
-    cost, sol = _hbv_profile(v[sl], s[sl], F[sl], dvs, vys, offset)
+    sl = _decimate(len(v), 400)
+    vys = vmax * _VY_GRID
+    dvs = vmax * (_DV_GRID if hysteretic else _DV_ZERO)
+    cost, sol = kernels.hbv_profile(np.ascontiguousarray(v[sl]), np.ascontiguousarray(s[sl]),
+                                    np.ascontiguousarray(F[sl]), dvs, vys, offset)
     nfev = cost.size
     if not np.isfinite(cost.min()):
         return _finish(name, data, _hbv_params(1.0, 0.0, float(vys[0]), 0.0), 0.0, False,
@@ -355,33 +360,22 @@ def fit_hysteretic_biviscous(
     i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
     cpr, cpo, f0 = (float(q) for q in sol[i, j])
     p = _hbv_params(cpr, cpo, float(vys[j]), float(dvs[i]))
-    # polish on every sample: Gauss-Newton on the piecewise-linear model re-assigns the samples
-    # to the preyield/postyield branches and solves again until nothing moves
+    # polish on every sample: the model is piecewise linear, so Gauss-Newton with the samples
+    # assigned to the preyield or a postyield branch is an exact linear solve; re-assign and
+    # repeat until no sample changes branch (a few passes)
+    free = np.array([0, 1, 2] + ([3] if hysteretic else []) + ([4] if offset else []))
+    q0 = np.array([p["Fy"], p["Cpo"], p["Cpr"], p["v0"] if hysteretic else 0.0,
+                   f0 if offset else 0.0])
+    q, _, passes = kernels.hbv_polish(v, s, F, q0, free, 8)
+    nfev += passes
+    J = _hbv_jacobian(data.motion, {"Fy": q[0], "Cpo": q[1], "Cpr": q[2], "v0": q[3]},
+                      True)[:, free]
     names = ["Fy", "Cpo", "Cpr"] + (["v0"] if hysteretic else []) + (["F0"] if offset else [])
-    keep = [0, 1, 2] + ([3] if hysteretic else []) + ([4] if offset else [])
-    m = data.motion
-
-    def fun(q: Array) -> tuple[Array, Array]:
-        pp = {"Fy": q[0], "Cpo": q[1], "Cpr": q[2], "v0": q[3] if hysteretic else 0.0}
-        off = q[-1] if offset else 0.0
-        r = F - hysteretic_biviscous(m, pp) - off
-        return r, _hbv_jacobian(m, pp, True)[:, keep]
-
-    q0 = np.array([p["Fy"], p["Cpo"], p["Cpr"]] + ([p["v0"]] if hysteretic else [])
-                  + ([f0] if offset else []))
-    lower = np.array([0.0] * (len(q0) - (1 if offset else 0)) + ([-np.inf] if offset else []))
-    upper = np.full(len(q0), np.inf)
-    q, _, nf, _conv, J = _lm(fun, q0, lower, upper, max_iter=10, tol=1e-6, max_inner=4)
-    nfev += nf
-    msg = "grid-projected least squares, polished"
-    if q[2] <= q[1]:  # the polish may not cross Cpr = Cpo; keep the projected solution
-        q, msg = q0, "grid-projected least squares"
-        J = fun(q0)[1]
     out = {"Fy": float(q[0]), "Cpo": float(q[1]), "Cpr": float(q[2])}
     if hysteretic:
         out["v0"] = float(q[3])
-    return _finish(name, data, out, float(q[-1]) if offset else 0.0, True, msg, J, names,
-                   nfev, t0)
+    return _finish(name, data, out, float(q[4]) if offset else 0.0, True,
+                   f"grid-projected least squares, {passes} polish passes", J, names, nfev, t0)
 
 
 def fit_biviscous(data: FitData, offset: bool = True) -> FitResult:
@@ -487,9 +481,9 @@ def _lm(
     return q, cost, nfev, converged, J
 
 
-def nvep_initial(data: FitData) -> dict[str, float]:
+def nvep_initial(data: FitData, hbv: FitResult | None = None) -> dict[str, float]:
     """Data-driven first estimates via the hysteretic biviscous fit (paper eq 26 in spirit)."""
-    hb = fit_hysteretic_biviscous(data, offset=True)
+    hb = hbv if hbv is not None else fit_hysteretic_biviscous(data, offset=True)
     vmax = float(np.max(np.abs(data.motion.v)))
     d = hb.params["Cpr"] - hb.params["Cpo"]
     vy = hb.params["Fy"] / d if d > 0 else 0.1 * vmax
@@ -497,11 +491,16 @@ def nvep_initial(data: FitData) -> dict[str, float]:
             "Cpo": hb.params["Cpo"], "Fy": hb.params["Fy"], "vmax": vmax}
 
 
-def fit_nvep(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
-    """NVEP fit: multi-start over (vy, eps_y, eps_c) on the projected cost, then a joint polish."""
+def fit_nvep(
+    data: FitData, offset: bool = True, starts: int = 3, hbv: FitResult | None = None
+) -> FitResult:
+    """NVEP fit: multi-start over (vy, eps_y, eps_c) on the projected cost, then a joint polish.
+
+    ``hbv`` is a hysteretic biviscous fit of the same data, if one was made already.
+    """
     t0 = time.perf_counter()
     m, F = data.motion, data.F
-    init = nvep_initial(data)
+    init = nvep_initial(data, hbv)
     vmax = init["vmax"]
     sl = _decimate(len(F), 500)
     md = Motion(m.t[sl], m.x[sl], m.v[sl], m.a[sl])
@@ -552,7 +551,7 @@ def fit_nvep(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
 _BW_FREE = ("alpha", "beta", "gamma", "c0", "c1", "k0", "k1")
 
 
-def bouc_wen_initial(data: FitData) -> dict[str, float]:
+def bouc_wen_initial(data: FitData, hbv: FitResult | None = None) -> dict[str, float]:
     """First estimates from the hysteretic biviscous fit.
 
     Postyield the internal variable saturates at z_max = (A / (beta + gamma))^(1/n): then the
@@ -560,7 +559,7 @@ def bouc_wen_initial(data: FitData) -> dict[str, float]:
     (= Fy); preyield the damping tends to c1 (= Cpr). z saturates after a displacement of about
     z_max / A past a reversal, which the yield velocity fixes for a sine.
     """
-    hb = fit_hysteretic_biviscous(data, offset=True).params
+    hb = (hbv if hbv is not None else fit_hysteretic_biviscous(data, offset=True)).params
     A, n = BOUC_WEN_FIXED["A"], BOUC_WEN_FIXED["n"]
     omega = 2.0 * math.pi * data.frequency_hz
     X = data.amplitude_m
@@ -576,11 +575,13 @@ def bouc_wen_initial(data: FitData) -> dict[str, float]:
             "k1": 0.0}
 
 
-def fit_bouc_wen(data: FitData, offset: bool = True, starts: int = 3) -> FitResult:
+def fit_bouc_wen(
+    data: FitData, offset: bool = True, starts: int = 3, hbv: FitResult | None = None
+) -> FitResult:
     """Modified Bouc-Wen fit (A = 301 and n = 2 fixed, x0 = 0; the offset takes k1 x0)."""
     t0 = time.perf_counter()
     m, F = data.motion, data.F
-    p0 = bouc_wen_initial(data)
+    p0 = bouc_wen_initial(data, hbv)
     fscale = float(np.max(np.abs(F))) or 1.0
     xs = max(data.amplitude_m, 1e-6)
     # coordinates: log of the positive shape/damping parameters, scaled stiffnesses, offset
@@ -642,13 +643,28 @@ FITTERS: dict[str, Callable[..., FitResult]] = {
 }
 
 
-def fit_model(name: str, data: FitData, offset: bool = True) -> FitResult:
-    """Fit one model by name."""
+def fit_model(
+    name: str, data: FitData, offset: bool = True, hbv: FitResult | None = None
+) -> FitResult:
+    """Fit one model by name; ``hbv`` (a hysteretic biviscous fit) seeds NVEP and Bouc-Wen."""
     try:
         fitter = FITTERS[name]
     except KeyError:
         raise ValueError(f"unknown model '{name}' (known: {', '.join(FITTERS)})") from None
+    if name in ("nvep", "bouc_wen") and hbv is not None:
+        return fitter(data, offset=offset, hbv=hbv)
     return fitter(data, offset=offset)
+
+
+def fit_models(
+    data: FitData, models: Sequence[str], offset: bool = True
+) -> dict[str, FitResult]:
+    """Fit several models to the same data, reusing the hysteretic biviscous fit as a seed."""
+    out: dict[str, FitResult] = {}
+    order = sorted(models, key=lambda m: 0 if m == "hysteretic_biviscous" else 1)
+    for name in order:
+        out[name] = fit_model(name, data, offset, out.get("hysteretic_biviscous"))
+    return {name: out[name] for name in models}
 
 
 __all__ = [

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.analysis.fitting import FitData, FitResult, fit_model
+from rig.analysis.fitting import FitData, FitResult, fit_model, fit_models
 from rig.analysis.linear import LinearCharacterisation, characterise
 from rig.analysis.models import Motion
 from rig.analysis.signal import SteadyWindow, fourier_kinematics, steady_window
@@ -144,17 +144,18 @@ def fit_test(
     The paper's models are fitted to every steady cycle at once; Bouc-Wen, whose time
     integration is costly, to the middle steady cycle (as the source of the real data did).
     """
-    fits: dict[str, FitResult] = {}
     X0 = test.linear.amplitude_m  # fundamental amplitude, as in Ceq of the test (eq 3)
     data = FitData.build(test.motion, test.F, test.frequency_hz, X0)
-    for name in models:
-        if name == "bouc_wen" and len(test.cycles) > 1:
+    fits = fit_models(data, [m for m in models if m != "bouc_wen"], offset)
+    if "bouc_wen" in models:
+        if len(test.cycles) > 1:
             m1, F1 = middle_cycle(test)
-            fits[name] = fit_model(name, FitData.build(m1, F1, test.frequency_hz, X0),
-                                   offset=offset)
+            bw_data = FitData.build(m1, F1, test.frequency_hz, X0)
         else:
-            fits[name] = fit_model(name, data, offset=offset)
-    return TestAnalysis(**{**test.__dict__, "fits": fits})
+            bw_data = data
+        fits["bouc_wen"] = fit_model("bouc_wen", bw_data, offset,
+                                     fits.get("hysteretic_biviscous"))
+    return TestAnalysis(**{**test.__dict__, "fits": {m: fits[m] for m in models}})
 
 
 def analyse_recording(

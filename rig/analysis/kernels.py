@@ -1,0 +1,239 @@
+"""Compiled inner loops of the biviscous-family fits (numba).
+
+The fits of the piecewise-linear models are dominated by many tiny operations (a sort per
+preyield shift, prefix sums, 3x3 solves), which interpreted numpy pays for in call overhead;
+these kernels do the same arithmetic in one compiled pass. See ``fitting._hbv_profile`` for the
+derivation of the sums.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+Array = np.ndarray
+
+
+@njit(cache=True)
+def hbv_profile(
+    v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """Projected cost and (Cpr, Cpo, F0) over a (dv, vy) grid; +inf where infeasible."""
+    nd = dvs.shape[0]
+    M = vys.shape[0]
+    N = v.shape[0]
+    cost = np.full((nd, M), np.inf)
+    sol = np.zeros((nd, M, 3))
+    sig = np.sign(v)
+    T = np.zeros(10)
+    for i in range(N):
+        vi, si, fi, gi = v[i], s[i], F[i], sig[i]
+        T[0] += 1.0
+        T[1] += vi
+        T[2] += vi * vi
+        T[3] += si * vi
+        T[4] += si
+        T[5] += vi * fi
+        T[6] += si * fi
+        T[7] += abs(vi)
+        T[8] += gi
+        T[9] += gi * fi
+    ff = 0.0
+    sF = 0.0
+    for i in range(N):
+        ff += F[i] * F[i]
+        sF += F[i]
+    B = np.zeros((M + 1, 10))
+    S = np.zeros(10)
+    for a in range(nd):
+        dv = dvs[a]
+        # bin every sample by its preyield distance |v - s dv| on the vy grid (binary search):
+        # a sample in bin j is preyield for every vy[j'] with j' >= j
+        B[:, :] = 0.0
+        for i in range(N):
+            w = abs(v[i] - s[i] * dv)
+            lo = 0
+            hi = M
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if vys[mid] < w:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            vi, si, fi, gi = v[i], s[i], F[i], sig[i]
+            B[lo, 0] += 1.0
+            B[lo, 1] += vi
+            B[lo, 2] += vi * vi
+            B[lo, 3] += si * vi
+            B[lo, 4] += si
+            B[lo, 5] += vi * fi
+            B[lo, 6] += si * fi
+            B[lo, 7] += abs(vi)
+            B[lo, 8] += gi
+            B[lo, 9] += gi * fi
+        S[:] = 0.0
+        for j in range(M):
+            vy = vys[j]
+            for c in range(10):
+                S[c] += B[j, c]
+            n = S[0]
+            n_post = N - n
+            if vy < dv or n < 2 or n_post < 2:
+                continue
+            post_v = T[1] - S[1]
+            post_v2 = T[2] - S[2]
+            post_vF = T[5] - S[5]
+            post_av = T[7] - S[7]
+            post_sig = T[8] - S[8]
+            post_sigF = T[9] - S[9]
+            pre_uu = S[2] - 2.0 * dv * S[3] + dv * dv * n
+            pre_us = S[3] - dv * n
+            pre_uF = S[5] - dv * S[6]
+            vy2n = vy * vy * n_post
+            Gaa = pre_uu + vy2n
+            Gab = dv * pre_us + vy * post_av - vy2n
+            Gbb = dv * dv * n + post_v2 - 2.0 * vy * post_av + vy2n
+            ga = pre_uF + vy * post_sigF
+            gb = dv * S[6] + post_vF - vy * post_sigF
+            if offset:
+                Gac = S[1] - dv * S[4] + vy * post_sig
+                Gbc = dv * S[4] + post_v - vy * post_sig
+                Gcc = float(N)
+                gc = sF
+                c00 = Gbb * Gcc - Gbc * Gbc
+                c01 = Gac * Gbc - Gab * Gcc
+                c02 = Gab * Gbc - Gac * Gbb
+                c11 = Gaa * Gcc - Gac * Gac
+                c12 = Gab * Gac - Gaa * Gbc
+                c22 = Gaa * Gbb - Gab * Gab
+                det = Gaa * c00 + Gab * c01 + Gac * c02
+                if det == 0.0:
+                    continue
+                A_ = (c00 * ga + c01 * gb + c02 * gc) / det
+                B_ = (c01 * ga + c11 * gb + c12 * gc) / det
+                C_ = (c02 * ga + c12 * gb + c22 * gc) / det
+                red = A_ * ga + B_ * gb + C_ * gc
+            else:
+                det = Gaa * Gbb - Gab * Gab
+                if det == 0.0:
+                    continue
+                A_ = (Gbb * ga - Gab * gb) / det
+                B_ = (Gaa * gb - Gab * ga) / det
+                C_ = 0.0
+                red = A_ * ga + B_ * gb
+            if B_ < 0.0 or A_ < B_:
+                continue
+            cost[a, j] = ff - red
+            sol[a, j, 0] = A_
+            sol[a, j, 1] = B_
+            sol[a, j, 2] = C_
+    return cost, sol
+
+
+@njit(cache=True)
+def _hbv_assign(
+    v: Array, s: Array, F: Array, q: Array, pre_out: Array, sig_out: Array
+) -> float:  # pragma: no cover - compiled
+    c = 0.0
+    for i in range(v.shape[0]):
+        pre = q[2] * (v[i] - s[i] * q[3])
+        lo = q[1] * v[i] - q[0]
+        hi = q[1] * v[i] + q[0]
+        if pre >= hi:
+            fh = hi
+            pre_out[i] = False
+            sig_out[i] = 1.0
+        elif pre <= lo:
+            fh = lo
+            pre_out[i] = False
+            sig_out[i] = -1.0
+        else:
+            fh = pre
+            pre_out[i] = True
+            sig_out[i] = 0.0
+        r = F[i] - fh - q[4]
+        c += r * r
+    return c
+
+
+@njit(cache=True)
+def hbv_polish(
+    v: Array, s: Array, F: Array, q0: Array, free: Array, max_passes: int
+) -> tuple[Array, float, int]:  # pragma: no cover - compiled
+    """Branch-assignment Gauss-Newton on q = (Fy, Cpo, Cpr, v0, F0) over the ``free`` entries.
+
+    Each pass solves the linear least-squares problem of the current branch assignment; a pass
+    is kept when it lowers the cost and keeps Fy, v0 >= 0 and Cpr > Cpo >= 0; the loop ends
+    when no sample changes branch.
+    """
+    N = v.shape[0]
+    nf = free.shape[0]
+    q = q0.copy()
+    pre = np.zeros(N, dtype=np.bool_)
+    sig = np.zeros(N)
+    cost = _hbv_assign(v, s, F, q, pre, sig)
+    pre_n = np.zeros(N, dtype=np.bool_)
+    sig_n = np.zeros(N)
+    passes = 0
+    col = np.zeros(5)
+    for _ in range(max_passes):
+        passes += 1
+        A = np.zeros((nf, nf))
+        g = np.zeros(nf)
+        for i in range(N):
+            if pre[i]:
+                col[0] = 0.0
+                col[1] = 0.0
+                col[2] = v[i] - s[i] * q[3]
+                col[3] = -s[i] * q[2]
+                fh = q[2] * (v[i] - s[i] * q[3])
+            else:
+                col[0] = sig[i]
+                col[1] = v[i]
+                col[2] = 0.0
+                col[3] = 0.0
+                fh = q[1] * v[i] + sig[i] * q[0]
+            col[4] = 1.0
+            r = F[i] - fh - q[4]
+            for a in range(nf):
+                ca = col[free[a]]
+                g[a] += ca * r
+                for b in range(a, nf):
+                    A[a, b] += ca * col[free[b]]
+        for a in range(nf):
+            for b in range(a):
+                A[a, b] = A[b, a]
+        # equilibrate the columns (velocities ~1e-2, damping ~1e4): solve in scaled units
+        D = np.sqrt(np.maximum(np.diag(A).copy(), 1e-300))
+        for a in range(nf):
+            for b in range(nf):
+                A[a, b] /= D[a] * D[b]
+        if np.linalg.cond(A) > 1e12:
+            break
+        step = np.linalg.solve(A, g / D) / D
+        # a full step may move many samples across a branch: halve it until the cost falls
+        accepted = False
+        for _h in range(6):
+            qn = q.copy()
+            for a in range(nf):
+                qn[free[a]] += step[a]
+            if qn[0] >= 0.0 and qn[3] >= 0.0 and qn[2] > qn[1] and qn[1] >= 0.0:
+                cn = _hbv_assign(v, s, F, qn, pre_n, sig_n)
+                if cn < cost:
+                    accepted = True
+                    break
+            step *= 0.5
+        if not accepted:
+            break
+        same = True
+        for i in range(N):
+            if pre_n[i] != pre[i] or sig_n[i] != sig[i]:
+                same = False
+                break
+        q = qn
+        cost = cn
+        pre[:] = pre_n
+        sig[:] = sig_n
+        if same:
+            break
+    return q, cost, passes
