@@ -240,7 +240,9 @@ def _loc(loc: tuple[int | str, ...]) -> str:
 def validation_message(source: str, err: ValidationError) -> str:
     """One line naming the file, the first offending field, what was expected and what was got."""
     problems = []
-    for e in err.errors():
+    # an unknown key first: a misspelt key is usually why a required one is "missing"
+    errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
+    for e in errors:
         loc = _loc(tuple(e["loc"]))
         msg = e["msg"]
         if e["type"] == "value_error":
@@ -257,8 +259,8 @@ def validation_message(source: str, err: ValidationError) -> str:
         if show_got:
             text += f" (got {got!r})"
         problems.append(text)
-    more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-    return f"{source}: {problems[0]}{more}"
+    more = f"; and {len(problems) - 3} more" if len(problems) > 3 else ""
+    return f"{source}: {'; '.join(problems[:3])}{more}"
 
 
 def load_toml_model(path: str | Path, model: type[M]) -> M:

@@ -7,7 +7,9 @@ import importlib
 from typing import Any
 
 # Modules that add a ``rig sim`` subcommand with ``register(simsub)``; one line each.
-SIM_COMMANDS: tuple[str, ...] = ()
+SIM_COMMANDS: tuple[str, ...] = (
+    "sim.record",
+)
 
 
 def register(sub: Any) -> None:
