@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from rig.analysis import kernels
-from rig.analysis.linear import cycle_energy
+from rig.analysis.linear import energy_weights
 from rig.analysis.models import BOUC_WEN_FIXED, MODELS, Motion, bouc_wen, hysteretic_biviscous
 
 Array = np.ndarray
@@ -79,7 +79,11 @@ class FitResult:
 
 @dataclass(frozen=True)
 class FitData:
-    """What a fit needs: the kinematics, the measured force and the test frequency."""
+    """What a fit needs: the kinematics, the measured force and the test frequency.
+
+    ``ceq_weights`` turn any force history on this motion into its Ceq with one dot product
+    (the trapezoidal energy of eq 2 over the whole cycles, divided by pi Omega X0^2, eq 3).
+    """
 
     motion: Motion
     F: Array
@@ -87,23 +91,31 @@ class FitData:
     amplitude_m: float
     periodic: bool = True  # the motion spans whole cycles of a steady test
     Ceq: float = field(default=math.nan)
+    ceq_weights: Array | None = field(default=None, repr=False)
+    fmax: float = math.nan
 
     @staticmethod
     def build(motion: Motion, F: Array, frequency_hz: float, amplitude_m: float) -> FitData:
         """Assemble fit data and compute the measured Ceq once."""
-        ceq = equivalent_damping(motion, F, frequency_hz, amplitude_m)
-        return FitData(motion, np.asarray(F, dtype=float), frequency_hz, amplitude_m, True, ceq)
+        F = np.asarray(F, dtype=float)
+        w = ceq_weights(motion, frequency_hz, amplitude_m)
+        return FitData(motion, F, frequency_hz, amplitude_m, True, float(w @ F), w,
+                       float(np.max(np.abs(F))))
 
 
-def equivalent_damping(motion: Motion, F: Array, frequency_hz: float, amplitude_m: float) -> float:
-    """Ceq = E / (pi Omega X0^2) over the whole cycles of the motion (eqs 2-3)."""
+def ceq_weights(motion: Motion, frequency_hz: float, amplitude_m: float) -> Array:
+    """Weights w with Ceq = w @ F over the whole cycles of the motion (eqs 2-3)."""
     period = 1.0 / frequency_hz
     t = motion.t
     dt = float(np.median(np.diff(t)))
     n = max(1, round((t[-1] - t[0] + dt) / period))
-    E = cycle_energy(t, F, motion.v, n * period) / n
     omega = 2.0 * math.pi * frequency_hz
-    return E / (math.pi * omega * amplitude_m**2)
+    return energy_weights(t, n * period) * motion.v / (n * math.pi * omega * amplitude_m**2)
+
+
+def equivalent_damping(motion: Motion, F: Array, frequency_hz: float, amplitude_m: float) -> float:
+    """Ceq = E / (pi Omega X0^2) over the whole cycles of the motion (eqs 2-3)."""
+    return float(ceq_weights(motion, frequency_hz, amplitude_m) @ F)
 
 
 def force_error(F: Array, Fhat: Array) -> float:
@@ -148,12 +160,18 @@ def _finish(
 ) -> FitResult:
     Fhat = MODELS[model].force(data.motion, params) + offset
     r = data.F - Fhat
-    ceq_m = equivalent_damping(data.motion, Fhat, data.frequency_hz, data.amplitude_m)
+    cost = float(r @ r)
+    if data.ceq_weights is not None:
+        ceq_m = float(data.ceq_weights @ Fhat)
+    else:
+        ceq_m = equivalent_damping(data.motion, Fhat, data.frequency_hz, data.amplitude_m)
     derr = abs(ceq_m - data.Ceq) / abs(data.Ceq) if data.Ceq else math.nan
     se = _stderr(J, r, names) if J is not None else None
+    fmax = data.fmax if math.isfinite(data.fmax) else float(np.max(np.abs(data.F)))
     return FitResult(
-        model=model, params=params, offset_N=offset, cost=float(r @ r),
-        force_error=force_error(data.F, Fhat), damping_error=float(derr), Ceq_model=ceq_m,
+        model=model, params=params, offset_N=offset, cost=cost,
+        force_error=math.sqrt(cost / len(r)) / fmax if fmax > 0 else math.nan,
+        damping_error=float(derr), Ceq_model=ceq_m,
         Ceq_measured=data.Ceq, converged=converged, message=message, stderr=se, nfev=nfev,
         time_s=time.perf_counter() - t0, n_samples=len(r),
     )
@@ -224,80 +242,8 @@ def fit_bingham(data: FitData, offset: bool = True) -> FitResult:
 # ----------------------------------------------------------------------------- biviscous family
 
 
-def _hbv_profile(
-    v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
-) -> tuple[Array, Array]:
-    """Projected cost over a grid of (dv, vy) for the (hysteretic) biviscous model.
-
-    For a fixed preyield shift ``dv`` and mean yield velocity ``vy`` the force is linear in
-    (Cpr, Cpo, F0): preyield samples (|v - s dv| <= vy, s = sgn(a)) give Cpr (v - s dv) +
-    Cpo s dv, postyield samples Cpr sgn(v) vy + Cpo (v - sgn(v) vy). Every entry of the normal
-    equations is a polynomial in (dv, vy) of ten sums over the preyield set; with the samples
-    sorted by |v - s dv| those sums are prefix sums, so a whole grid costs one sort per dv.
-    Infeasible cells (Cpo < 0, Cpr < Cpo, vy < dv) cost +inf.
-
-    Returns costs (len(dvs), len(vys)) and solutions (..., 3) = (Cpr, Cpo, F0).
-    """
-    nd, M, N = len(dvs), len(vys), len(v)
-    sig = np.sign(v)
-    Q = np.column_stack([np.ones(N), v, v * v, s * v, s, v * F, s * F, np.abs(v), sig, sig * F])
-    W = np.abs(v[None, :] - s[None, :] * dvs[:, None])  # (nd, N)
-    order = np.argsort(W, axis=1)
-    Ws = np.take_along_axis(W, order, axis=1)
-    C = np.zeros((nd, N + 1, 10))
-    np.cumsum(Q[order], axis=1, out=C[:, 1:, :])
-    # count of samples with W <= vy for every (row, vy): one searchsorted on stacked rows
-    big = float(Ws[:, -1].max() + vys[-1]) + 1.0
-    rows = np.arange(nd)[:, None] * big
-    k = np.searchsorted((Ws + rows).ravel(), (vys[None, :] + rows).ravel(), side="right")
-    k = k.reshape(nd, M) - np.arange(nd)[:, None] * N
-    S = C[np.arange(nd)[:, None], k]  # (nd, M, 10)
-    T = Q.sum(axis=0)
-    n, Sv, Sv2, Ssv, Ss, SvF, SsF, Sav, Ssig, SsigF = np.moveaxis(S, -1, 0)
-    n_post = N - n
-    post_v, post_v2, post_vF = T[1] - Sv, T[2] - Sv2, T[5] - SvF
-    post_av, post_sig, post_sigF = T[7] - Sav, T[8] - Ssig, T[9] - SsigF
-    vy = vys[None, :]
-    dv = dvs[:, None]
-    pre_uu = Sv2 - 2.0 * dv * Ssv + dv * dv * n
-    pre_us = Ssv - dv * n
-    pre_uF = SvF - dv * SsF
-    vy2n = vy * vy * n_post
-    Gaa = pre_uu + vy2n
-    Gab = dv * pre_us + vy * post_av - vy2n
-    Gbb = dv * dv * n + post_v2 - 2.0 * vy * post_av + vy2n
-    ga = pre_uF + vy * post_sigF
-    gb = dv * SsF + post_vF - vy * post_sigF
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if offset:
-            Gac = Sv - dv * Ss + vy * post_sig
-            Gbc = dv * Ss + post_v - vy * post_sig
-            Gcc = float(N)
-            gc = float(T[0] * 0.0 + F.sum())
-            c00 = Gbb * Gcc - Gbc * Gbc
-            c01 = Gac * Gbc - Gab * Gcc
-            c02 = Gab * Gbc - Gac * Gbb
-            c11 = Gaa * Gcc - Gac * Gac
-            c12 = Gab * Gac - Gaa * Gbc
-            c22 = Gaa * Gbb - Gab * Gab
-            det = Gaa * c00 + Gab * c01 + Gac * c02
-            A_ = (c00 * ga + c01 * gb + c02 * gc) / det
-            B_ = (c01 * ga + c11 * gb + c12 * gc) / det
-            C_ = (c02 * ga + c12 * gb + c22 * gc) / det
-            red = A_ * ga + B_ * gb + C_ * gc
-        else:
-            det = Gaa * Gbb - Gab * Gab
-            A_ = (Gbb * ga - Gab * gb) / det
-            B_ = (Gaa * gb - Gab * ga) / det
-            C_ = np.zeros_like(A_)
-            red = A_ * ga + B_ * gb
-    cost = float(F @ F) - red
-    bad = (~np.isfinite(cost)) | (B_ < 0) | (A_ < B_) | (vy < dv) | (n < 2) | (n_post < 2)
-    return np.where(bad, np.inf, cost), np.stack([A_, B_, C_], axis=-1)
-
-
 _VY_GRID = np.geomspace(0.004, 0.95, 40)
-_DV_GRID = np.linspace(0.0, 0.45, 16)
+_DV_GRID = np.linspace(0.0, 0.45, 19)
 _DV_ZERO = np.zeros(1)
 
 
@@ -348,25 +294,39 @@ def fit_hysteretic_biviscous(
     vmax = float(np.max(np.abs(v)))
     if vmax <= 0:
         raise ValueError("no motion")
-    sl = _decimate(len(v), 400)
     vys = vmax * _VY_GRID
     dvs = vmax * (_DV_GRID if hysteretic else _DV_ZERO)
-    cost, sol = kernels.hbv_profile(np.ascontiguousarray(v[sl]), np.ascontiguousarray(s[sl]),
-                                    np.ascontiguousarray(F[sl]), dvs, vys, offset)
+    vc, sc, Fc = (np.ascontiguousarray(a, dtype=float) for a in (v, s, F))
+    cost, sol = kernels.hbv_profile(vc, sc, Fc, dvs, vys, offset)
     nfev = cost.size
     if not np.isfinite(cost.min()):
         return _finish(name, data, _hbv_params(1.0, 0.0, float(vys[0]), 0.0), 0.0, False,
                        "no feasible biviscous fit (Cpr > Cpo >= 0)", None, (), nfev, t0)
-    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    cpr, cpo, f0 = (float(q) for q in sol[i, j])
-    p = _hbv_params(cpr, cpo, float(vys[j]), float(dvs[i]))
+    ij = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    i, j = int(ij[0]), int(ij[1])
+    best = (float(cost[i, j]), float(vys[j]), float(dvs[i]), sol[i, j])
+    # zoom: finer local grids around the best cell (the projected cost is exact on each)
+    hv = (vys[min(j + 1, len(vys) - 1)] - vys[max(j - 1, 0)]) / 2.0
+    hd = (dvs[1] - dvs[0]) if hysteretic else 0.0
+    for _ in range(3):
+        vys2 = np.linspace(max(best[1] - hv, 1e-9 * vmax), best[1] + hv, 9)
+        dvs2 = np.linspace(max(best[2] - hd, 0.0), best[2] + hd, 9) if hysteretic else _DV_ZERO
+        c2, s2 = kernels.hbv_profile(vc, sc, Fc, dvs2, vys2, offset)
+        nfev += c2.size
+        ij2 = np.unravel_index(int(np.argmin(c2)), c2.shape)
+        i2, j2 = int(ij2[0]), int(ij2[1])
+        if c2[i2, j2] < best[0]:
+            best = (float(c2[i2, j2]), float(vys2[j2]), float(dvs2[i2]), s2[i2, j2])
+        hv, hd = hv / 4.0, hd / 4.0
+    cpr, cpo, f0 = (float(q) for q in best[3])
+    p = _hbv_params(cpr, cpo, best[1], best[2])
     # polish on every sample: the model is piecewise linear, so Gauss-Newton with the samples
     # assigned to the preyield or a postyield branch is an exact linear solve; re-assign and
     # repeat until no sample changes branch (a few passes)
     free = np.array([0, 1, 2] + ([3] if hysteretic else []) + ([4] if offset else []))
     q0 = np.array([p["Fy"], p["Cpo"], p["Cpr"], p["v0"] if hysteretic else 0.0,
                    f0 if offset else 0.0])
-    q, _, passes = kernels.hbv_polish(v, s, F, q0, free, 8)
+    q, _, passes = kernels.hbv_polish(v, s, F, q0, free, 40)
     nfev += passes
     J = _hbv_jacobian(data.motion, {"Fy": q[0], "Cpo": q[1], "Cpr": q[2], "v0": q[3]},
                       True)[:, free]

@@ -18,31 +18,27 @@ Array = np.ndarray
 def hbv_profile(
     v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
 ) -> tuple[Array, Array]:  # pragma: no cover - compiled
-    """Projected cost and (Cpr, Cpo, F0) over a (dv, vy) grid; +inf where infeasible."""
+    """Projected cost and (Cpr, Cpo, F0) over a (dv, vy) grid of the hysteretic biviscous model.
+
+    For a fixed preyield shift ``dv`` and mean yield velocity ``vy`` (Fy = vy (Cpr - Cpo) and
+    Cpr v0 = dv (Cpr - Cpo), eq 14) the force is linear in (Cpr, Cpo, F0): with
+    u = v - s dv (s = sgn(a)), preyield samples (|u| <= vy) give Cpr u + Cpo s dv and postyield
+    samples Cpr g vy + Cpo (v - g vy) with g = sgn(u). Every entry of the normal equations is a
+    polynomial in (dv, vy) of ten sums over the preyield set; binning the samples by |u| on the
+    vy grid turns those into prefix sums, so a whole grid costs one pass per dv. Where the
+    unconstrained Cpo is negative the Cpo = 0 solution is taken; cells with Cpr <= Cpo cost inf.
+    """
     nd = dvs.shape[0]
     M = vys.shape[0]
     N = v.shape[0]
     cost = np.full((nd, M), np.inf)
     sol = np.zeros((nd, M, 3))
-    sig = np.sign(v)
-    T = np.zeros(10)
-    for i in range(N):
-        vi, si, fi, gi = v[i], s[i], F[i], sig[i]
-        T[0] += 1.0
-        T[1] += vi
-        T[2] += vi * vi
-        T[3] += si * vi
-        T[4] += si
-        T[5] += vi * fi
-        T[6] += si * fi
-        T[7] += abs(vi)
-        T[8] += gi
-        T[9] += gi * fi
     ff = 0.0
     sF = 0.0
     for i in range(N):
         ff += F[i] * F[i]
         sF += F[i]
+    T = np.zeros(10)
     B = np.zeros((M + 1, 10))
     S = np.zeros(10)
     for a in range(nd):
@@ -50,8 +46,11 @@ def hbv_profile(
         # bin every sample by its preyield distance |v - s dv| on the vy grid (binary search):
         # a sample in bin j is preyield for every vy[j'] with j' >= j
         B[:, :] = 0.0
+        T[:] = 0.0
         for i in range(N):
-            w = abs(v[i] - s[i] * dv)
+            u = v[i] - s[i] * dv
+            w = abs(u)
+            gi = 1.0 if u >= 0.0 else -1.0  # the postyield branch a sample would be on
             lo = 0
             hi = M
             while lo < hi:
@@ -60,7 +59,7 @@ def hbv_profile(
                     lo = mid + 1
                 else:
                     hi = mid
-            vi, si, fi, gi = v[i], s[i], F[i], sig[i]
+            vi, si, fi = v[i], s[i], F[i]
             B[lo, 0] += 1.0
             B[lo, 1] += vi
             B[lo, 2] += vi * vi
@@ -68,9 +67,12 @@ def hbv_profile(
             B[lo, 4] += si
             B[lo, 5] += vi * fi
             B[lo, 6] += si * fi
-            B[lo, 7] += abs(vi)
+            B[lo, 7] += gi * vi
             B[lo, 8] += gi
             B[lo, 9] += gi * fi
+        for j in range(M + 1):
+            for c in range(10):
+                T[c] += B[j, c]
         S[:] = 0.0
         for j in range(M):
             vy = vys[j]
@@ -78,7 +80,7 @@ def hbv_profile(
                 S[c] += B[j, c]
             n = S[0]
             n_post = N - n
-            if vy < dv or n < 2 or n_post < 2:
+            if n < 2 or n_post < 2:
                 continue
             post_v = T[1] - S[1]
             post_v2 = T[2] - S[2]
@@ -121,7 +123,21 @@ def hbv_profile(
                 B_ = (Gaa * gb - Gab * ga) / det
                 C_ = 0.0
                 red = A_ * ga + B_ * gb
-            if B_ < 0.0 or A_ < B_:
+            if B_ < 0.0:
+                # the constrained optimum lies on Cpo = 0: solve for (Cpr, F0) alone
+                if offset:
+                    det2 = Gaa * Gcc - Gac * Gac
+                    if det2 == 0.0:
+                        continue
+                    A_ = (Gcc * ga - Gac * gc) / det2
+                    C_ = (Gaa * gc - Gac * ga) / det2
+                    red = A_ * ga + C_ * gc
+                else:
+                    A_ = ga / Gaa
+                    C_ = 0.0
+                    red = A_ * ga
+                B_ = 0.0
+            if A_ <= B_:
                 continue
             cost[a, j] = ff - red
             sol[a, j, 0] = A_
@@ -217,11 +233,15 @@ def hbv_polish(
             qn = q.copy()
             for a in range(nf):
                 qn[free[a]] += step[a]
-            if qn[0] >= 0.0 and qn[3] >= 0.0 and qn[2] > qn[1] and qn[1] >= 0.0:
-                cn = _hbv_assign(v, s, F, qn, pre_n, sig_n)
-                if cn < cost:
-                    accepted = True
-                    break
+            # project onto the constraints: Fy, Cpo, v0 >= 0 and Cpr > Cpo
+            qn[0] = max(qn[0], 0.0)
+            qn[1] = max(qn[1], 0.0)
+            qn[3] = max(qn[3], 0.0)
+            qn[2] = max(qn[2], qn[1] * (1.0 + 1e-9) + 1e-12)
+            cn = _hbv_assign(v, s, F, qn, pre_n, sig_n)
+            if cn < cost * (1.0 - 1e-12):
+                accepted = True
+                break
             step *= 0.5
         if not accepted:
             break

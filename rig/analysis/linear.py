@@ -10,26 +10,42 @@ import numpy as np
 Array = np.ndarray
 
 
-def cycle_energy(t: Array, F: Array, v: Array, period: float | None = None) -> float:
-    """Energy dissipated over one cycle, E = integral of F v dt (eq 2), trapezoidal rule.
+def energy_weights(t: Array, period: float | None = None) -> Array:
+    """Weights a with E = sum(a * F * v): the trapezoidal rule of eq (2) as a linear form.
 
-    With ``period`` the integral runs over exactly one period from ``t[0]`` (the last partial
-    sample interval is interpolated), so the sample grid does not bias E.
+    With ``period`` the integral runs over exactly ``period`` from ``t[0]`` (the last partial
+    sample interval is interpolated, or extrapolated linearly when the record ends short), so
+    the sample grid does not bias E.
     """
-    p = F * v
+    n = len(t)
+    a = np.zeros(n)
+    h = np.diff(t)
     if period is None:
-        return float(np.trapezoid(p, t))
+        a[:-1] += 0.5 * h
+        a[1:] += 0.5 * h
+        return a
     t_end = t[0] + period
     k = int(np.searchsorted(t, t_end, side="right"))
-    if k >= len(t):
-        # the record ends short of a whole period: extrapolate the last interval linearly
-        h = t_end - t[-1]
-        p_end = p[-1] + (p[-1] - p[-2]) * h / (t[-1] - t[-2])
-        return float(np.trapezoid(p, t) + 0.5 * (p[-1] + p_end) * h)
-    e = float(np.trapezoid(p[:k], t[:k]))
-    frac = (t_end - t[k - 1]) / (t[k] - t[k - 1])
-    p_end = p[k - 1] + frac * (p[k] - p[k - 1])
-    return e + 0.5 * (p[k - 1] + p_end) * (t_end - t[k - 1])
+    if k >= n:
+        a[:-1] += 0.5 * h
+        a[1:] += 0.5 * h
+        e = t_end - t[-1]  # p_end = p[-1] + (p[-1] - p[-2]) e / h[-1]
+        a[-1] += 0.5 * e * (2.0 + e / h[-1])
+        a[-2] -= 0.5 * e * (e / h[-1])
+        return a
+    hk = h[: k - 1]
+    a[: k - 1] += 0.5 * hk
+    a[1:k] += 0.5 * hk
+    e = t_end - t[k - 1]
+    frac = e / (t[k] - t[k - 1])  # p_end = (1 - frac) p[k-1] + frac p[k]
+    a[k - 1] += 0.5 * e * (2.0 - frac)
+    a[k] += 0.5 * e * frac
+    return a
+
+
+def cycle_energy(t: Array, F: Array, v: Array, period: float | None = None) -> float:
+    """Energy dissipated over one cycle, E = integral of F v dt (eq 2), trapezoidal rule."""
+    return float(energy_weights(t, period) @ (F * v))
 
 
 def fundamental_coefficients(t: Array, y: Array, frequency_hz: float) -> tuple[float, float]:
