@@ -73,6 +73,9 @@ def crc16(data: bytes) -> int:
 
 def crc16_rows(rows: np.ndarray) -> np.ndarray:
     """CRC-16/CCITT-FALSE of every row of a 2-D uint8 array, vectorised over rows."""
+    if rows.shape[0] <= 16:  # few rows: the C implementation row by row is quicker
+        return np.array([binascii.crc_hqx(r.tobytes(), CRC_INIT) for r in rows],
+                        dtype=np.uint16)
     crc = np.full(rows.shape[0], CRC_INIT, dtype=np.uint16)
     for j in range(rows.shape[1]):
         crc = (crc << np.uint16(8)) ^ _TABLE[(crc >> np.uint16(8)) ^ rows[:, j]]

@@ -133,6 +133,12 @@ class ScriptedTransport:
 
     # ------------------------------------------------------------------ checking
 
+    def add(self, *exchanges: Exchange) -> None:
+        """Append exchanges to the script."""
+        self._script.extend(exchanges)
+        if len(self._script) == len(exchanges):
+            self._deliver_unprompted()
+
     @property
     def remaining(self) -> int:
         """Exchanges not used yet."""

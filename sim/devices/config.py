@@ -31,13 +31,9 @@ sequence numbers (from 0 at each START). Random faults (``*_prob``) use the sim 
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
-
-if TYPE_CHECKING:
-    from sim.config import SimConfig
 
 __all__ = [
     "ActuatorFaults",
@@ -47,7 +43,6 @@ __all__ = [
     "DevicesConfig",
     "SupplyFaults",
     "SupplySimConfig",
-    "load_sim_config",
 ]
 
 
@@ -133,27 +128,3 @@ class DevicesConfig(_Model):
     daq: DaqSimConfig = Field(default_factory=DaqSimConfig)
     supply: SupplySimConfig = Field(default_factory=SupplySimConfig)
 
-
-def load_sim_config(path: str | Path) -> SimConfig:
-    """Read a sim config (SIM.toml); :class:`rig.errors.ConfigError` names the file and field."""
-    import tomllib
-
-    from pydantic import ValidationError
-
-    from rig.config import format_validation_error
-    from rig.errors import ConfigError
-    from sim.config import SimConfig
-
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise ConfigError(f"{p}: cannot read sim config: {err.strerror or err}") from err
-    except UnicodeDecodeError as err:
-        raise ConfigError(f"{p}: sim config is not UTF-8 text: {err}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: invalid TOML: {err}") from err
-    try:
-        return SimConfig.model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(format_validation_error(str(p), err)) from err
