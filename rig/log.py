@@ -16,7 +16,8 @@ What the user sees
     │   ├── cycles/index start end t_start t_end frequency_Hz current_A
     │   │                   ``start:end`` (end exclusive) indexes raw/ for each recorded cycle
     │   ├── fits/cycle_index energy_J Ceq_Ns_m Kstorage_N_m Kloss_N_m latency_s json
-    │   │   └── models/<model>/params/<name>, force_error, damping_error, converged, ...
+    │   │   └── models/<model>   one row per fit, attr columns = ["params/k", ...,
+    │   │                        "force_error", "damping_error", "converged", ...] (nan: absent)
     │   └── events          JSON text per EventRecord of this test
     └── attempts/<test_id>@<attempt>   tests that did not complete (tripped, faulted, or cut
                             short by a crash), same layout; kept, never deleted, never counted
@@ -473,16 +474,18 @@ def _new(group: h5py.Group, name: str, kind: str, n: int = 0, chunk: int = 64) -
 
 
 class _Col:
-    """Append-only access to one column through h5py's low-level API (4x faster than slicing)."""
+    """Appends to a 1-D column or a 2-D table through h5py's low-level API (4x faster)."""
 
-    __slots__ = ("ds", "n", "np_dtype")
+    __slots__ = ("ds", "n", "np_dtype", "width")
 
     def __init__(self, ds: h5py.Dataset) -> None:
         self.ds = ds
         self.n = int(ds.shape[0])
+        self.width: int | None = int(ds.shape[1]) if len(ds.shape) == 2 else None
         self.np_dtype = object if h5py.check_string_dtype(ds.dtype) else ds.dtype
 
     def append(self, values: Any) -> None:
+        """Append values (1-D column) or rows (2-D table)."""
         if self.np_dtype is object:
             arr = np.array(list(values), dtype=object)
         else:
@@ -491,16 +494,24 @@ class _Col:
         if m == 0:
             return
         dsid = self.ds.id
-        dsid.set_extent((self.n + m,))
-        fspace = dsid.get_space()
-        fspace.select_hyperslab((self.n,), (m,))
-        dsid.write(h5py.h5s.create_simple((m,)), fspace, arr)
+        fspace: Any
+        if self.width is None:
+            dsid.set_extent((self.n + m,))
+            fspace = dsid.get_space()
+            fspace.select_hyperslab((self.n,), (m,))
+            mspace = h5py.h5s.create_simple((m,))
+        else:
+            dsid.set_extent((self.n + m, self.width))
+            fspace = dsid.get_space()
+            fspace.select_hyperslab((self.n, 0), (m, self.width))
+            mspace = h5py.h5s.create_simple((m, self.width))
+        dsid.write(mspace, fspace, arr)
         self.n += m
 
     def extend_to(self, n: int) -> None:
         """Grow to ``n`` rows; the new rows hold the fill value."""
         if self.n < n:
-            self.ds.id.set_extent((n,))
+            self.ds.id.set_extent((n,) if self.width is None else (n, self.width))
             self.n = n
 
 
@@ -510,23 +521,21 @@ _CYCLE_F = ("t_start", "t_end", "frequency_Hz", "current_A")
 _BLOCK_INT = ("start", "seq0", "lost_frames", "crc_errors")
 
 
-def _model_columns(models: Mapping[str, Any]) -> Iterator[tuple[str, str, Any]]:
-    """(path under fits/models, kind, value) for every scalar of every model's summary."""
-    for model, summary in models.items():
-        if not isinstance(summary, Mapping):
-            continue
-        for key, val in summary.items():
-            base = f"{_gname(str(model))}/{_gname(str(key))}"
-            if isinstance(val, Mapping):
-                for k2, v2 in val.items():
-                    if isinstance(v2, int | float) and not isinstance(v2, bool):
-                        yield f"{base}/{_gname(str(k2))}", "f8", float(v2)
-            elif isinstance(val, bool):
-                yield base, "i1", int(val)
-            elif isinstance(val, int | float):
-                yield base, "f8", float(val)
-            elif isinstance(val, str):
-                yield base, "str", val
+def _model_row(summary: Mapping[str, Any]) -> dict[str, float]:
+    """The numbers of one model's fit summary, flattened: ``params/k1``, ``force_error``, ...
+
+    Numbers and booleans (as 1.0/0.0) are kept; nested mappings of numbers (``params``,
+    ``stderr``) become ``key/name``; text and lists are left to the JSON copy of the record.
+    """
+    row: dict[str, float] = {}
+    for key, val in summary.items():
+        if isinstance(val, Mapping):
+            for k2, v2 in val.items():
+                if isinstance(v2, int | float) and not isinstance(v2, bool):
+                    row[f"{key}/{k2}"] = float(v2)
+        elif isinstance(val, bool | int | float):
+            row[str(key)] = float(val)
+    return row
 
 
 class _H5View:
@@ -536,7 +545,7 @@ class _H5View:
         self.f = f
         self._cur: h5py.Group | None = None
         self._cols: dict[str, _Col] = {}  # columns of the current test, by path in its group
-        self._model_cols: dict[str, _Col] = {}  # fits/models/... columns of the current test
+        self._models: dict[str, tuple[_Col, dict[str, int]]] = {}  # model -> table, columns
         self._root: dict[str, _Col] = {}
         self._channels: list[str] = []
 
@@ -556,12 +565,14 @@ class _H5View:
         g = self.f["tests"][_gname(test_id)]
         self._cur = g
         self._channels = json.loads(g.attrs["channels"])
-        self._cols, self._model_cols = {}, {}
+        self._cols, self._models = {}, {}
 
         def visit(name: str, obj: Any) -> None:
             if isinstance(obj, h5py.Dataset):
                 if name.startswith("fits/models/"):
-                    self._model_cols[name[len("fits/models/"):]] = _Col(obj)
+                    cols = json.loads(obj.attrs["columns"])
+                    self._models[str(obj.attrs["model"])] = (
+                        _Col(obj), {c: j for j, c in enumerate(cols)})
                 else:
                     self._cols[name] = _Col(obj)
 
@@ -638,7 +649,7 @@ class _H5View:
                 dst = f"attempts/{_gname(h['test_id'])}@{int(g.attrs['attempt'])}"
                 f.move(g.name, dst)
             self._cur = None
-            self._cols, self._model_cols = {}, {}
+            self._cols, self._models = {}, {}
         elif k == "close":
             f.attrs["writer_open"] = 0
         else:  # pragma: no cover - the state machine rejects unknown kinds first
@@ -673,7 +684,7 @@ class _H5View:
         g["fits"].create_group("models")
         cols["events"] = _Col(_new(g, "events", "str"))
         self._cur = g
-        self._cols, self._model_cols = cols, {}
+        self._cols, self._models = cols, {}
         self._channels = []
 
     def _blocks(self, recs: Sequence[_Rec]) -> None:
@@ -709,16 +720,29 @@ class _H5View:
         for name in _LINEAR:
             c[f"fits/{name}"].append([float(d[name])])
         c["fits/json"].append([_dumps(d)])
-        for path, kind, val in _model_columns(d["models"]):
-            col = self._model_cols.get(path)
-            if col is None:
-                parent, _, leaf = path.rpartition("/")
-                grp = g["fits/models"].require_group(parent) if parent else g["fits/models"]
-                col = self._model_cols[path] = _Col(_new(grp, leaf, kind, n))
+        for model, summary in d["models"].items():
+            if not isinstance(summary, Mapping):
+                continue
+            row = _model_row(summary)
+            entry = self._models.get(model)
+            if entry is None:  # first fit of this model in the test fixes its columns
+                names = list(row)
+                ds = g["fits/models"].create_dataset(
+                    _gname(str(model)), shape=(n, len(names)), maxshape=(None, len(names)),
+                    dtype="f8", chunks=(64, max(len(names), 1)), fillvalue=np.nan)
+                ds.attrs["model"] = str(model)
+                ds.attrs["columns"] = _dumps(names)
+                entry = self._models[model] = (_Col(ds), {c: j for j, c in enumerate(names)})
+            col, index = entry
+            vec = np.full(len(index), np.nan)
+            for key, val in row.items():
+                j = index.get(key)
+                if j is not None:
+                    vec[j] = val
             col.extend_to(n)
-            col.append([val])
-        for col in self._model_cols.values():
-            col.extend_to(n + 1)  # a model/field this fit does not have: fill value
+            col.append(vec[None, :])
+        for col, _ in self._models.values():
+            col.extend_to(n + 1)  # a model this fit does not have: a row of nan
 
     def flush(self) -> None:
         """Flush the HDF5 file (metadata and data) to the operating system."""
@@ -1351,6 +1375,14 @@ class TestView:
     def fits(self) -> list[FitRecord]:
         """The fit records, as they were logged."""
         return [_fit_from_json(json.loads(s)) for s in self._g["fits/json"].asstr()[()]]
+
+    def fit_table(self, model: str) -> tuple[tuple[str, ...], Array]:
+        """One model's numbers, a row per fit: (column names, array of shape (fits, columns))."""
+        name = _gname(model)
+        if name not in self._g["fits/models"]:
+            raise LogError(f"{self._source}: test {self.test_id!r} has no fits of model {model!r}")
+        ds = self._g["fits/models"][name]
+        return tuple(json.loads(ds.attrs["columns"])), np.asarray(ds[()])
 
     def events(self) -> list[EventRecord]:
         """The events of this test."""

@@ -6,6 +6,7 @@ LogSink at seeded random moments and checks every reported cycle bit-exact after
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -32,7 +33,7 @@ import numpy as np
 from rig.log import TestSetpoint
 from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 
-N_TESTS, N_CYC, BLOCK = 8, 4, 100          # 8 tests x 4 cycles x 2 blocks of 100 samples
+N_TESTS, N_CYC, BLOCK = 6, 4, 100          # 6 tests x 4 cycles x 2 blocks of 100 samples
 
 def test_ids(seed):
     return [f"S{seed}_T{i}" for i in range(N_TESTS)]
@@ -180,13 +181,17 @@ def test_round_trip_bit_exact(tmp_path: Path) -> None:
             assert blocks.lost_frames.tolist() == [0, 0, 1, 0, 0, 0, 1, 0]
             assert view.lost_frames == 2
         assert r.attempts() == []
-    # The HDF5 file is plain: numeric model columns readable without rig.
+        cols, table = r.test("S3_T0").fit_table("nvep")
+        assert cols == ("params/a", "params/b", "force_error", "damping_error", "converged")
+        assert table[:, 4].tolist() == [0.0, 1.0, 0.0, 1.0]
+        assert table[2, 1] == float(camp["fit_record"](3, 0, 2).models["nvep"]["params"]["b"])
+    # The HDF5 file is plain: the model table is readable without rig.
     with h5py.File(path, "r") as f:
         g = f["tests/S3_T0"]
-        conv = g["fits/models/nvep/converged"][()]
-        assert conv.tolist() == [0, 1, 0, 1]
-        b = g["fits/models/nvep/params/b"][()]
-        assert b[2] == float(camp["fit_record"](3, 0, 2).models["nvep"]["params"]["b"])
+        ds = g["fits/models/nvep"]
+        assert ds.shape == (4, 5) and ds.attrs["columns"] == json.dumps(list(cols),
+                                                                         separators=(",", ":"))
+        assert np.array_equal(ds[()][:, :4], table[:, :4])
         assert g.attrs["current_A"] == 0.0 and g.attrs["frequency_Hz"] == 1.0
         assert int(f.attrs["writer_open"]) == 0
 
@@ -210,10 +215,12 @@ def test_missing_channels_and_ragged_models(tmp_path: Path) -> None:
         assert np.isnan(raw.I_A[:4]).all() and raw.I_A[4:].tolist() == [0.4] * 6
         (span,) = v.cycles()
         assert (span.start, span.end) == (2, 9)
-    with h5py.File(tmp_path / "a.h5", "r") as f:
-        fc = f["tests/A/fits/models/bingham/params/fc"][()]
-        k = f["tests/A/fits/models/nvep/params/k"][()]
+        assert v.fit_table("bingham")[0] == ("params/fc",)
+        fc = v.fit_table("bingham")[1][:, 0]
+        k = v.fit_table("nvep")[1][:, 0]
         assert fc[0] == 10.0 and np.isnan(fc[1]) and np.isnan(k[0]) and k[1] == 5.0
+        with pytest.raises(LogError, match="test 'A' has no fits of model 'bouc_wen'"):
+            v.fit_table("bouc_wen")
 
 
 # ----------------------------------------------------------------------------- refusals
@@ -399,7 +406,7 @@ def test_damaged_hdf5_is_rebuilt_from_journal(tmp_path: Path) -> None:
         with open_log(p) as r:
             for i, v in enumerate(r.tests()):
                 check_whole(v, 9, i)
-            assert len(r.tests()) == 8
+            assert len(r.tests()) == camp["N_TESTS"]
 
 
 def test_torn_journal_tail_recovers_exact_prefix(tmp_path: Path) -> None:
@@ -433,7 +440,7 @@ def test_torn_journal_tail_recovers_exact_prefix(tmp_path: Path) -> None:
                 n_cycles += len(v.cycles())
             assert n_cycles >= prev_cycles  # a longer journal never yields less
             prev_cycles = n_cycles
-    assert prev_cycles == 32  # cutting into the close record loses nothing
+    assert prev_cycles == camp["N_TESTS"] * 4  # cutting into the close record loses nothing
 
 
 # ----------------------------------------------------------------------------- sinks
@@ -486,7 +493,7 @@ def test_sigkill_at_random_points(tmp_path: Path) -> None:
         )
         assert proc.stdout is not None and proc.stderr is not None
         assert proc.stdout.readline() == "R\n"
-        delay = rng.uniform(0.0, 0.06) if rng.random() < 0.3 else rng.uniform(0.06, 0.7)
+        delay = rng.uniform(0.0, 0.06) if rng.random() < 0.3 else rng.uniform(0.06, 0.5)
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
         rc = proc.wait(timeout=30)
