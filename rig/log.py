@@ -58,6 +58,10 @@ temporary file that atomically replaces ``LOG`` - so whatever state the HDF5 fil
 irrelevant. The interrupted test (if any) is then moved to ``/attempts`` by an ``abort`` record.
 The cost is disk space: the journal holds a second copy of every sample.
 
+The journal itself appears atomically (written under a temporary name with the campaign record,
+fsynced, then hard-linked into place), so a kill during creation leaves either no log or a
+resumable one.
+
 A writer holds an exclusive ``flock`` on the journal (released by the kernel when the process
 dies), so two campaigns never write one log and a reader never reads a log being written.
 
@@ -918,6 +922,22 @@ def _save_torn_tail(jfd: int, jpath: Path, good_end: int, size: int) -> Path:
     return dst
 
 
+def _remove_stale_creations(jpath: Path) -> None:
+    """Delete journals of creations that were killed before they were complete (no data)."""
+    for stale in jpath.parent.glob(f"{jpath.name}.creating-*"):
+        try:
+            fd = os.open(stale, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            stale.unlink(missing_ok=True)
+        except BlockingIOError:
+            pass  # a creation in progress
+        finally:
+            os.close(fd)
+
+
 def _check_target(path: Path) -> None:
     if path.is_dir():
         raise LogError(f"{path}: is a folder; a campaign log is an HDF5 file such as run1.h5")
@@ -1005,11 +1025,16 @@ class CampaignLog:
             os.close(fd)
         for p in existing:
             p.unlink()
+        _remove_stale_creations(jpath)
+        # The journal appears atomically (written under a temporary name, then hard-linked,
+        # which fails if the name exists): a journal either holds the campaign record or is
+        # not there, whenever the process is killed.
+        tmp = jpath.with_name(f"{jpath.name}.creating-{os.getpid()}")
         try:
-            jfd = os.open(jpath, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+            jfd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
         except OSError as err:
             raise LogError(f"{jpath}: cannot create the journal ({err.strerror})") from err
-        _lock(jfd, jpath, exclusive=True)
+        _lock(jfd, tmp, exclusive=True)
         state = _State()
         recs = [
             _Rec("campaign", {
@@ -1027,11 +1052,21 @@ class CampaignLog:
         try:
             _write_all(jfd, _FILE_MAGIC + b"".join(_encode(r) for r in recs))
             os.fsync(jfd)
+            try:
+                os.link(tmp, jpath)
+            except FileExistsError:
+                raise LogError(f"{jpath}: already exists (created by another process just "
+                               "now); refusing to overwrite") from None
+            finally:
+                tmp.unlink()
             _fsync_dir(path.parent)
             f = h5py.File(path, "w-")
         except OSError as err:
             os.close(jfd)
             raise LogError(f"{path}: cannot create the log ({err})") from err
+        except LogError:
+            os.close(jfd)
+            raise
         log = cls(path, jfd, f, state, sync=sync, max_pending_samples=max_pending_samples,
                   wall_clock=wall_clock, resume_info=None)
         log._view.apply_many(recs)

@@ -242,6 +242,18 @@ def test_overwrite_refused_without_flag(tmp_path: Path) -> None:
         assert r.tests() == [] and r.config.campaign_config == "new"
 
 
+def test_killed_creation_leaves_no_log(tmp_path: Path) -> None:
+    path = tmp_path / "run.h5"
+    stale = tmp_path / "run.h5.journal.creating-99999"  # a creation killed half-way
+    stale.write_bytes(b"RIGLOG-JOUR")
+    with pytest.raises(LogError, match=r"run\.h5: no such campaign log"):
+        CampaignLog.resume(path)
+    log = CampaignLog.create(path)  # not refused: there was no log
+    assert not stale.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5", "run.h5.journal"]
+    log.close()
+
+
 def test_foreign_and_malformed_files(tmp_path: Path) -> None:
     text = tmp_path / "notes.h5"
     text.write_text("hello\n")
