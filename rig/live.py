@@ -203,11 +203,8 @@ class LiveView(BaseSink):
         self._clock = clock
         self._refresh_s = refresh_s
         self._last = -math.inf
-        self._live: Live | None = None
-        if live:
-            self._live = Live(console=self.console, auto_refresh=False, transient=False,
-                              get_renderable=self.render)
-            self._live.start()
+        self._want_live = live
+        self._live: Live | None = None  # started by the first record, not here
 
     # -- rendering
 
@@ -257,8 +254,12 @@ class LiveView(BaseSink):
         return Panel(Group(*parts), title=self.title, expand=True)
 
     def _update(self, force: bool) -> None:
-        if self._live is None:
+        if not self._want_live:
             return
+        if self._live is None:
+            self._live = Live(console=self.console, auto_refresh=False, transient=False,
+                              get_renderable=self.render)
+            self._live.start()
         now = self._clock()
         if force or now - self._last >= self._refresh_s:
             self._last = now
@@ -298,6 +299,7 @@ class LiveView(BaseSink):
 
     def close(self) -> None:
         """Draw the final state and stop the live display."""
+        self._want_live = False
         if self._live is not None:
             self._live.refresh()
             self._live.stop()
