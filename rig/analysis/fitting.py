@@ -462,38 +462,36 @@ def fit_nvep(
     m, F = data.motion, data.F
     init = nvep_initial(data, hbv)
     vmax = init["vmax"]
+    x = np.ascontiguousarray(m.x, dtype=float)
+    v = np.ascontiguousarray(m.v, dtype=float)
+    Fa = np.ascontiguousarray(F, dtype=float)
     sl = _decimate(len(F), 500)
-    md = Motion(m.t[sl], m.x[sl], m.v[sl], m.a[sl])
-    Fd = F[sl]
     vy0 = init["vy"]
-    cands: list[tuple[float, tuple[float, float, float], Array]] = []
-    nfev = 0
-    for fy in (0.5, 1.0, 2.0):
-        for ey in (0.01, 0.04, 0.15):
-            for ec in (0.003, 0.015, 0.06):
-                phi = (min(vy0 * fy, 0.95 * vmax), ey * vmax, ec * vmax)
-                c, th = _nvep_projected(md, Fd, phi, offset)
-                cands.append((c, phi, th))
-                nfev += 1
-    cands.sort(key=lambda z: z[0])
+    phis = np.array([(min(vy0 * fy, 0.95 * vmax), ey * vmax, ec * vmax)
+                     for fy in (0.5, 1.0, 2.0) for ey in (0.01, 0.04, 0.15)
+                     for ec in (0.003, 0.015, 0.06)])
+    costs, _ = kernels.nvep_projected(x[sl].copy(), v[sl].copy(), Fa[sl].copy(), phis, offset)
+    nfev = len(phis)
+    order = np.argsort(costs)[:starts]
+    # the chosen starts, projected on every sample
+    _, th_full = kernels.nvep_projected(x, v, Fa, phis[order], offset)
+    nfev += len(order)
     lower = np.array([0.0, 0.0, 0.0, 0.0, math.log(1e-4 * vmax), math.log(1e-5 * vmax),
                       math.log(1e-5 * vmax)] + ([-np.inf] if offset else []))
     upper = np.array([np.inf] * 4 + [math.log(2.0 * vmax), math.log(vmax), math.log(vmax)]
                      + ([np.inf] if offset else []))
-    best: tuple[float, Array, bool, Array] | None = None
-
-    def fun(q: Array) -> tuple[Array, Array]:
-        return _nvep_resid_jac(m, F, q, offset)
-
-    for _c, phi, _ in cands[:starts]:
-        _, th = _nvep_projected(m, F, phi, offset)
-        q0 = np.concatenate([th[:4], np.log(phi), th[4:5] if offset else []])
-        q, cost, nf, conv, J = _lm(fun, q0, lower, upper, max_iter=80, tol=1e-7)
+    best: tuple[float, Array, bool] | None = None
+    for k in range(len(order)):
+        phi = phis[order[k]]
+        th = th_full[k]
+        q0 = np.concatenate([th[:4], np.log(phi), th[4:5] if offset else np.zeros(0)])
+        q, cost, nf, conv = kernels.nvep_lm(x, v, Fa, q0, lower, upper, offset, 100, 1e-9)
         nfev += nf
         if best is None or cost < best[0]:
-            best = (cost, q, conv, J)
+            best = (cost, q, conv)
     assert best is not None
-    _, q, conv, J = best
+    _, q, conv = best
+    _, J = _nvep_resid_jac(m, F, q, offset)
     params = {"Kve": float(q[0]), "Cve": float(q[1]), "Cvi": float(q[2]), "Fc": float(q[3]),
               "vy": math.exp(q[4]), "eps_y": math.exp(q[5]), "eps_c": math.exp(q[6])}
     # Jacobian in SI coordinates for the standard errors (chain rule for the log parameters)

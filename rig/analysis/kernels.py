@@ -15,6 +15,49 @@ Array = np.ndarray
 
 
 @njit(cache=True)
+def spd_solve(A: Array, b: Array) -> tuple[Array, bool]:  # pragma: no cover - compiled
+    """Solve A x = b for a small symmetric positive (semi)definite A by Cholesky.
+
+    The system is equilibrated by its diagonal first; a pivot below 1e-12 (a condition number
+    beyond about 1e12) reports failure instead of returning noise. Written out because LAPACK
+    calls on 3x3 to 8x8 systems cost more in overhead than the arithmetic.
+    """
+    n = b.shape[0]
+    D = np.empty(n)
+    for i in range(n):
+        D[i] = np.sqrt(A[i, i]) if A[i, i] > 0.0 else 0.0
+        if D[i] == 0.0:
+            return np.zeros(n), False
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            acc = A[i, j] / (D[i] * D[j])
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if acc < 1e-12:
+                    return np.zeros(n), False
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        acc = b[i] / D[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
+    for i in range(n):
+        x[i] /= D[i]
+    return x, True
+
+
+@njit(cache=True)
 def hbv_profile(
     v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
 ) -> tuple[Array, Array]:  # pragma: no cover - compiled
@@ -219,14 +262,10 @@ def hbv_polish(
         for a in range(nf):
             for b in range(a):
                 A[a, b] = A[b, a]
-        # equilibrate the columns (velocities ~1e-2, damping ~1e4): solve in scaled units
-        D = np.sqrt(np.maximum(np.diag(A).copy(), 1e-300))
-        for a in range(nf):
-            for b in range(nf):
-                A[a, b] /= D[a] * D[b]
-        if np.linalg.cond(A) > 1e12:
+        # equilibrated Cholesky (velocities ~1e-2 against damping ~1e4)
+        step, ok = spd_solve(A, g)
+        if not ok:
             break
-        step = np.linalg.solve(A, g / D) / D
         # a full step may move many samples across a branch: halve it until the cost falls
         accepted = False
         for _h in range(6):
@@ -257,3 +296,192 @@ def hbv_polish(
         if same:
             break
     return q, cost, passes
+
+
+# ----------------------------------------------------------------------------- NVEP
+
+
+@njit(cache=True)
+def _nnls_small(G: Array, b: Array, ff: float, ncon: int) -> tuple[Array, float]:
+    """Minimise th'G th - 2 b'th + ff with th[:ncon] >= 0, enumerating the active sets."""
+    p = b.shape[0]
+    best = np.zeros(p)
+    best_c = ff
+    for mask in range(1 << ncon):
+        keep = np.zeros(p, dtype=np.bool_)
+        for j in range(p):
+            keep[j] = True if j >= ncon else ((mask >> j) & 1) == 0
+        idx = np.flatnonzero(keep)
+        k = idx.shape[0]
+        if k == 0:
+            continue
+        Gk = np.empty((k, k))
+        bk = np.empty(k)
+        for a in range(k):
+            bk[a] = b[idx[a]]
+            for c in range(k):
+                Gk[a, c] = G[idx[a], idx[c]]
+        th_k, ok = spd_solve(Gk, bk)
+        if not ok:
+            continue
+        ok = True
+        for a in range(k):
+            if idx[a] < ncon and th_k[a] < 0.0:
+                ok = False
+        if not ok:
+            continue
+        cst = ff
+        for a in range(k):
+            cst -= th_k[a] * bk[a]
+        if cst < best_c:
+            best_c = cst
+            best[:] = 0.0
+            for a in range(k):
+                best[idx[a]] = th_k[a]
+        if mask == 0:
+            break  # the unconstrained solution is feasible: it is the optimum
+    return best, max(best_c, 0.0)
+
+
+@njit(cache=True)
+def nvep_projected(
+    x: Array, v: Array, F: Array, phis: Array, offset: bool
+) -> tuple[Array, Array]:  # pragma: no cover - compiled
+    """Variable projection of NVEP over rows of (vy, eps_y, eps_c).
+
+    For each row, the exact nonnegative (Kve, Cve, Cvi, Fc) and free offset; returns the costs
+    and the linear parameters.
+    """
+    K = phis.shape[0]
+    N = x.shape[0]
+    p = 5 if offset else 4
+    costs = np.empty(K)
+    thetas = np.zeros((K, 5))
+    ff = 0.0
+    for i in range(N):
+        ff += F[i] * F[i]
+    col = np.zeros(5)
+    for k in range(K):
+        vy, ey, ec = phis[k, 0], phis[k, 1], phis[k, 2]
+        G = np.zeros((p, p))
+        b = np.zeros(p)
+        for i in range(N):
+            svi = 0.5 * (1.0 + np.tanh((abs(v[i]) - vy) / (4.0 * ey)))
+            sve = 1.0 - svi
+            col[0] = sve * x[i]
+            col[1] = sve * v[i]
+            col[2] = svi * v[i]
+            col[3] = np.tanh(v[i] / (4.0 * ec))
+            col[4] = 1.0
+            for a in range(p):
+                b[a] += col[a] * F[i]
+                for c in range(a, p):
+                    G[a, c] += col[a] * col[c]
+        for a in range(p):
+            for c in range(a):
+                G[a, c] = G[c, a]
+        th, cst = _nnls_small(G, b, ff, 4)
+        costs[k] = cst
+        for a in range(p):
+            thetas[k, a] = th[a]
+    return costs, thetas
+
+
+@njit(cache=True)
+def _nvep_normal(
+    x: Array, v: Array, F: Array, q: Array, offset: bool
+) -> tuple[float, Array, Array]:  # pragma: no cover - compiled
+    """Cost, J'J and J'r of NVEP at q = (Kve, Cve, Cvi, Fc, ln vy, ln ey, ln ec[, F0])."""
+    p = 8 if offset else 7
+    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
+    vy, ey, ec = np.exp(q[4]), np.exp(q[5]), np.exp(q[6])
+    F0 = q[7] if offset else 0.0
+    A = np.zeros((p, p))
+    g = np.zeros(p)
+    col = np.zeros(8)
+    cost = 0.0
+    for i in range(x.shape[0]):
+        gi = (abs(v[i]) - vy) / (4.0 * ey)
+        T = np.tanh(gi)
+        svi = 0.5 * (1.0 + T)
+        sve = 1.0 - svi
+        dS = 0.5 * (1.0 - T * T)
+        Sc = np.tanh(v[i] / (4.0 * ec))
+        fve = Kve * x[i] + Cve * v[i]
+        diff = Cvi * v[i] - fve
+        r = F[i] - (sve * fve + svi * Cvi * v[i] + Sc * Fc + F0)
+        cost += r * r
+        col[0] = sve * x[i]
+        col[1] = sve * v[i]
+        col[2] = svi * v[i]
+        col[3] = Sc
+        col[4] = diff * dS * (-vy / (4.0 * ey))
+        col[5] = diff * dS * (-gi)
+        col[6] = Fc * (1.0 - Sc * Sc) * (-v[i] / (4.0 * ec))
+        col[7] = 1.0
+        for a in range(p):
+            g[a] += col[a] * r
+            for c in range(a, p):
+                A[a, c] += col[a] * col[c]
+    for a in range(p):
+        for c in range(a):
+            A[a, c] = A[c, a]
+    return cost, A, g
+
+
+@njit(cache=True)
+def _nvep_cost(x: Array, v: Array, F: Array, q: Array, offset: bool) -> float:
+    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
+    vy, ey, ec = np.exp(q[4]), np.exp(q[5]), np.exp(q[6])
+    F0 = q[7] if offset else 0.0
+    cost = 0.0
+    for i in range(x.shape[0]):
+        svi = 0.5 * (1.0 + np.tanh((abs(v[i]) - vy) / (4.0 * ey)))
+        r = F[i] - ((1.0 - svi) * (Kve * x[i] + Cve * v[i]) + svi * Cvi * v[i]
+                    + np.tanh(v[i] / (4.0 * ec)) * Fc + F0)
+        cost += r * r
+    return cost
+
+
+@njit(cache=True)
+def nvep_lm(
+    x: Array, v: Array, F: Array, q0: Array, lower: Array, upper: Array, offset: bool,
+    max_iter: int, tol: float,
+) -> tuple[Array, float, int, bool]:  # pragma: no cover - compiled
+    """Projected Levenberg-Marquardt on the NVEP cost within box bounds."""
+    q = np.minimum(np.maximum(q0, lower), upper)
+    cost, A, g = _nvep_normal(x, v, F, q, offset)
+    p = g.shape[0]
+    lam = 1e-3
+    nfev = 1
+    converged = False
+    for _ in range(max_iter):
+        d = np.maximum(np.diag(A).copy(), 1e-300)
+        improved = False
+        for _inner in range(12):
+            M = A.copy()
+            for a in range(p):
+                M[a, a] += lam * d[a]
+            step, ok = spd_solve(M, g)
+            if not ok:
+                lam *= 4.0
+                continue
+            qn = np.minimum(np.maximum(q + step, lower), upper)
+            cn = _nvep_cost(x, v, F, qn, offset)
+            nfev += 1
+            if cn < cost:
+                rel = (cost - cn) / max(cost, 1e-300)
+                q = qn
+                cost, A, g = _nvep_normal(x, v, F, q, offset)
+                lam = max(lam / 3.0, 1e-12)
+                improved = True
+                if rel < tol:
+                    converged = True
+                break
+            lam *= 4.0
+        if not improved:
+            converged = True
+            break
+        if converged:
+            break
+    return q, cost, nfev, converged
