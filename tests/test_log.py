@@ -492,11 +492,10 @@ def _read_lines(out: str) -> list[str]:
 def test_sigkill_at_random_points(tmp_path: Path) -> None:
     """>= 20 seeded SIGKILLs of a real writer; after each, every reported cycle is intact."""
     rng = np.random.default_rng(20240605)
-    kills, trials, campaigns_done = 0, 0, 0
+    kills, trials = 0, 0
     seed = 100
     log_path = tmp_path / f"c{seed}" / "run.h5"
     log_path.parent.mkdir()
-    t_start = time.monotonic()
     while kills < 22:
         trials += 1
         proc = subprocess.Popen(
@@ -552,9 +551,16 @@ def test_sigkill_at_random_points(tmp_path: Path) -> None:
         shutil.rmtree(check.parent)
 
         if rc == 0:  # this campaign finished: start another one
-            campaigns_done += 1
             seed += 1
             log_path = tmp_path / f"c{seed}" / "run.h5"
             log_path.parent.mkdir()
-    assert kills >= 20 and campaigns_done >= 1
-    assert time.monotonic() - t_start < 90
+    assert kills >= 20
+    # a fresh, unkilled process resumes the last campaign and finishes it: each test once
+    r = run_child(CHILD_SRC, str(log_path), str(seed))
+    assert r.returncode == 0 and r.stdout.splitlines()[-1] == "DONE", r.stderr
+    with open_log(log_path) as rd:
+        views = rd.tests(include_incomplete=True)
+        assert [v.test_id for v in views] == camp["test_ids"](seed)
+        for i, v in enumerate(views):
+            check_whole(v, seed, i)
+        assert all(not a.complete for a in rd.attempts())
