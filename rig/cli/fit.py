@@ -35,6 +35,9 @@ def register(sub: Any) -> None:
                    help="do not fit a force offset (the load cell is tared exactly)")
     p.add_argument("--force", action="store_true", help="overwrite existing --json/--csv files")
     p.add_argument("--quiet", action="store_true", help="no table on the terminal")
+    p.add_argument("--summary", action="store_true",
+                   help="print a Markdown summary: mean force and damping error per model, "
+                        "zero-field and field tests apart (the paper's Figs 14-15)")
     p.set_defaults(func=run)
 
 
@@ -120,7 +123,37 @@ def run(args: argparse.Namespace) -> int:
         _write_atomic(args.csv, results_csv(tests), args.force)
     if not args.quiet:
         print_table(tests, models, skipped, doc.get("validation"))
+    if args.summary:
+        print(summary_markdown(tests, models))
     return 0
+
+
+def summary_markdown(tests: list[Any], models: tuple[str, ...]) -> str:
+    """Mean (sd) force error of eq (27) and damping error per model, by field group."""
+    import statistics
+
+    groups = {
+        "zero field (I = 0)": [t for t in tests if t.current_a is not None and t.current_a == 0],
+        "field (I > 0)": [t for t in tests if t.current_a is not None and t.current_a > 0],
+        "current unknown": [t for t in tests if t.current_a is None],
+    }
+    lines = ["| tests | n | " + " | ".join(models) + " |",
+             "|---|---|" + "---|" * len(models)]
+    for label, group in groups.items():
+        if not group:
+            continue
+        for what, key in (("force error", "force_error"), ("damping error", "damping_error")):
+            cells = []
+            for m in models:
+                vals = [getattr(t.fits[m], key) for t in group
+                        if math.isfinite(getattr(t.fits[m], key))]
+                if not vals:
+                    cells.append("-")
+                    continue
+                sd = statistics.stdev(vals) if len(vals) > 1 else 0.0
+                cells.append(f"{100 * statistics.fmean(vals):.1f} % ({100 * sd:.1f})")
+            lines.append(f"| {label}, {what} | {len(group)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def validation(
