@@ -27,6 +27,7 @@ import argparse
 import math
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -181,16 +182,28 @@ def record_campaign(
     out.mkdir(parents=True, exist_ok=True)
     plant = PhysicsPlant(sim.plant, seed=sim.seed)
     rows = ["run_index,test_id,kind,current_A,frequency_Hz,file"]
-    for spec, path in zip(tests, targets, strict=True):
-        rt = simulate_test(plant, spec, sim, campaign)
+
+    def write(rt: RecordedTest, path: Path) -> None:
         channels = {"x_mm": rt.x_m * 1e3, "F_N": rt.F_N, "I_A": rt.I_A}
         if rt.T_C is not None:
             channels["T_C"] = rt.T_C
         write_recording(path, rt.t, channels, rt.metadata, overwrite=overwrite)
-        rows.append(f"{spec.index},{spec.test_id},{spec.kind},{spec.current_a!r},"
-                    f"{spec.frequency_hz!r},{path.name}")
-        if progress is not None:
-            progress(rt)
+
+    # one writer thread formats test k while the compiled loop (which releases the GIL)
+    # simulates test k + 1; at most one file is in flight, and its error surfaces here
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-record-writer") as pool:
+        pending: Future[None] | None = None
+        for spec, path in zip(tests, targets, strict=True):
+            rt = simulate_test(plant, spec, sim, campaign)
+            if pending is not None:
+                pending.result()
+            pending = pool.submit(write, rt, path)
+            rows.append(f"{spec.index},{spec.test_id},{spec.kind},{spec.current_a!r},"
+                        f"{spec.frequency_hz!r},{path.name}")
+            if progress is not None:
+                progress(rt)
+        if pending is not None:
+            pending.result()
     tmp = index.with_name(index.name + ".tmp")
     tmp.write_text("\n".join(rows) + "\n", encoding="utf-8")
     tmp.replace(index)

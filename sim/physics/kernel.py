@@ -123,6 +123,15 @@ S_ENERGY = next(_s)
 S_REF = next(_s)
 S_NODE_FAIL = next(_s)
 S_SPOOL = next(_s)
+S_HLAST = next(_s)      # substep of the cached decay factors below
+S_E_COIL = next(_s)
+S_E_FIELD = next(_s)
+S_E_REM = next(_s)
+S_E_SPOOL = next(_s)
+S_E_TH = next(_s)
+S_E_LP = next(_s)
+S_PAR_I = next(_s)      # magnetising current and temperature the parameters were made for
+S_PAR_T = next(_s)
 S_PAR0 = next(_s)
 NS = S_PAR0 + NPAR_MAX
 
@@ -266,19 +275,22 @@ def _damper_total(
 ) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """(fluid force after cavitation, seal friction, gas force) at (x, v, a)."""
     ffl = fluid_force(model, x, v, a, S)
+    pg = 0.0
+    if P[P_CAV_ON] > 0.0 or P[P_ACC_ON] > 0.0:
+        pg = gas_pressure(P, x)
     if P[P_CAV_ON] > 0.0:
         if P[P_CAV_SIGN] > 0.0:
-            cap = (gas_pressure(P, x) - P[P_PVAP]) * (P[P_APIST] - P[P_AROD])
+            cap = (pg - P[P_PVAP]) * (P[P_APIST] - P[P_AROD])
             ffl = _smooth_min(ffl, cap, P[P_CAV_SOFT])
         else:
-            cap = (gas_pressure(P, x) - P[P_PVAP]) * P[P_APIST]
+            cap = (pg - P[P_PVAP]) * P[P_APIST]
             ffl = -_smooth_min(-ffl, cap, P[P_CAV_SOFT])
     ffr = 0.0
     if P[P_FRIC_ON] > 0.0:
         ffr = P[P_FRIC_F] * math.tanh(v / P[P_FRIC_VS])
     fg = 0.0
     if P[P_ACC_ON] > 0.0:
-        fg = gas_force(P, x) - P[P_TARE]
+        fg = (pg - P[P_PATM]) * P[P_AROD] - P[P_TARE]
     return ffl, ffr, fg
 
 
@@ -314,6 +326,28 @@ def _solve_node(
 ) -> float:  # pragma: no cover - compiled
     """Backward-Euler node velocity: bracket, then safeguarded Newton (bisection fallback)."""
     v0 = S[S_VD]
+    scale = 1.0 + abs(S[S_FCHAIN])
+    # one Newton step from the extrapolated velocity, then secant steps
+    tol = 1e-10 * scale
+    v = v0 + S[S_AD] * h
+    g = _node_residual(P, S, model, h, xa1, v)
+    if abs(g) <= tol:
+        return v
+    dv = 1e-7 * (1.0 + abs(v))
+    slope = (_node_residual(P, S, model, h, xa1, v + dv) - g) / dv
+    if slope > 0.0:
+        v1 = v - g / slope
+        g1 = _node_residual(P, S, model, h, xa1, v1)
+        for _ in range(10):
+            if abs(g1) <= tol:
+                return v1
+            if g1 == g or abs(g1) > 0.7 * abs(g):
+                break
+            v2 = v1 - g1 * (v1 - v) / (g1 - g)
+            v, g = v1, g1
+            v1 = v2
+            g1 = _node_residual(P, S, model, h, xa1, v1)
+    # fallback: bracket around the last velocity, then safeguarded Newton
     g0 = _node_residual(P, S, model, h, xa1, v0)
     if g0 == 0.0:
         return v0
@@ -344,7 +378,6 @@ def _solve_node(
         S[S_NODE_FAIL] += 1.0
         return v0
     v = lo - glo * (hi - lo) / (ghi - glo)  # regula falsi start
-    scale = 1.0 + abs(S[S_FCHAIN])
     for _ in range(60):
         g = _node_residual(P, S, model, h, xa1, v)
         if abs(g) <= 1e-10 * scale:
@@ -366,7 +399,33 @@ def _solve_node(
 
 
 @njit(cache=True)
+def _decays(P: Array, S: Array, h: float) -> None:  # pragma: no cover - compiled
+    """exp(-h / tau) of every first-order element, recomputed only when the substep changes."""
+    if h == S[S_HLAST]:
+        return
+    S[S_HLAST] = h
+    S[S_E_COIL] = math.exp(-h * P[P_COIL_R] / P[P_COIL_L]) if P[P_COIL_L] > 0.0 else 0.0
+    S[S_E_FIELD] = math.exp(-h / P[P_TAU_F])
+    S[S_E_REM] = math.exp(-h / P[P_REM_DECAY]) if P[P_REM_DECAY] > 0.0 else 1.0
+    S[S_E_SPOOL] = math.exp(-h / P[P_TAU_V])
+    S[S_E_TH] = math.exp(-h * P[P_G_TH] / P[P_C_TH])
+    S[S_E_LP] = math.exp(-h / P[P_TAU_LP])
+
+
+@njit(cache=True)
+def _settle(value: float, target: float) -> float:  # pragma: no cover - compiled
+    """Snap a first-order state onto its target once within rounding (no denormal tails)."""
+    if abs(value - target) <= 1e-15 * (abs(target) + 1e-3):
+        return target
+    return value
+
+
+@njit(cache=True)
 def _update_params(P: Array, LAW: Array, S: Array) -> None:  # pragma: no cover - compiled
+    if S[S_IMAG] == S[S_PAR_I] and S[S_TEMP] == S[S_PAR_T]:
+        return
+    S[S_PAR_I] = S[S_IMAG]
+    S[S_PAR_T] = S[S_TEMP]
     s = math.tanh(S[S_IMAG] / P[P_ISAT]) / P[P_SNORM]
     dT = S[S_TEMP] - P[P_T_REF]
     fv = 1.0
@@ -408,8 +467,25 @@ def _solve_servo(
     # explicit guess from the last load, then bracket on the side of the valve opening
     sg = 1.0 if u >= 0.0 else -1.0
     v = u * math.sqrt(max(0.0, 1.0 - sg * S[S_FCHAIN] / P[P_FSTALL]))
+    tol = 1e-10 * (abs(u) + 1e-6)
+    # secant iterations from a fixed-point step (the residual's slope is 1 + the load-flow
+    # term); near stall the law's slope is unbounded and the bracketed solve takes over
     g = _servo_residual(P, S, model, h, xa0, va0, u, v)
-    tol = 1e-12 * (abs(u) + 1e-9)
+    if abs(g) <= tol:
+        return v
+    v1 = v - g
+    g1 = _servo_residual(P, S, model, h, xa0, va0, u, v1)
+    for _ in range(8):
+        if abs(g1) <= tol:
+            return v1
+        if g1 == g or abs(g1) > 0.7 * abs(g):
+            break
+        v2 = v1 - g1 * (v1 - v) / (g1 - g)
+        v, g = v1, g1
+        v1 = v2
+        g1 = _servo_residual(P, S, model, h, xa0, va0, u, v1)
+    if abs(g1) < abs(g):
+        v, g = v1, g1
     if abs(g) <= tol:
         return v
     lo = 0.0 if u > 0.0 else u * 4.0
@@ -481,23 +557,21 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
     # --- coil (L/R) and the field lag cascaded on it: exact over the substep
     lim = P[P_VCOMP] / P[P_COIL_R]
     itgt = min(max(P[P_I_CMD], -lim), lim)
+    _decays(P, S, h)
     u0 = S[S_I] - itgt
-    ec = 0.0
-    tau_c = 0.0
-    if P[P_COIL_L] > 0.0:
-        tau_c = P[P_COIL_L] / P[P_COIL_R]
-        ec = math.exp(-h / tau_c)
-    S[S_I] = itgt + u0 * ec
+    ec = S[S_E_COIL]
+    tau_c = P[P_COIL_L] / P[P_COIL_R]
+    S[S_I] = _settle(itgt + u0 * ec, itgt)
     if P[P_FL_ON] > 0.0:
         tau_f = P[P_TAU_F]
-        ef = math.exp(-h / tau_f)
+        ef = S[S_E_FIELD]
         wf = (S[S_IF] - itgt) * ef
         if tau_c > 0.0:
             if abs(tau_c - tau_f) > 1e-12 * tau_f:
                 wf += u0 * tau_c / (tau_c - tau_f) * (ec - ef)
             else:
                 wf += u0 * (h / tau_f) * ef
-        S[S_IF] = itgt + wf
+        S[S_IF] = _settle(itgt + wf, itgt)
     else:
         S[S_IF] = S[S_I]
     # --- remanence, then the damper parameters for this substep
@@ -506,7 +580,7 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
         if ia >= S[S_IPK]:
             S[S_IPK] = ia
         elif P[P_REM_DECAY] > 0.0:
-            S[S_IPK] = ia + (S[S_IPK] - ia) * math.exp(-h / P[P_REM_DECAY])
+            S[S_IPK] = _settle(ia + (S[S_IPK] - ia) * S[S_E_REM], ia)
         pk = S[S_IPK]
         S[S_IMAG] = ia + P[P_REM_FRAC] * pk * (1.0 - ia / pk) if pk > 0.0 else ia
     else:
@@ -530,7 +604,7 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
         vmax = P[P_VMAX]
         vcmd = min(max(vcmd, -vmax), vmax)
         # servo-valve spool (as a no-load velocity) follows the command through its lag
-        u = vcmd + (S[S_SPOOL] - vcmd) * math.exp(-h / P[P_TAU_V])
+        u = vcmd + (S[S_SPOOL] - vcmd) * S[S_E_SPOOL]
         S[S_SPOOL] = u
         # load flow: v = u sqrt(1 - sgn(u) F / F_stall)
         if node:
@@ -582,20 +656,20 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
         g = P[P_G_TH]
         if g > 0.0:
             teq = P[P_T_AMB] + pw / g
-            S[S_TEMP] = teq + (S[S_TEMP] - teq) * math.exp(-h * g / P[P_C_TH])
+            S[S_TEMP] = teq + (S[S_TEMP] - teq) * S[S_E_TH]
         else:
             S[S_TEMP] += pw * h / P[P_C_TH]
     # --- force channel low-pass, exact for a force linear over the substep
     if P[P_LP_ON] > 0.0:
         tau = P[P_TAU_LP]
-        e = math.exp(-h / tau)
+        e = S[S_E_LP]
         slope = tau * (fch - f_prev) / h
         S[S_FLP] = fch - slope + (S[S_FLP] - f_prev + slope) * e
     else:
         S[S_FLP] = fch
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(t_out: Array, P: Array, LAW: Array, S: Array, OUT: Array) -> None:
     """Advance the plant through the sample times ``t_out``, writing one OUT row per sample."""
     n = t_out.shape[0]

@@ -113,6 +113,8 @@ class PhysicsPlant:
         self.S[K.S_FCHAIN] = self._rest_force()
         self.S[K.S_FLP] = self.S[K.S_FCHAIN]
         self.S[K.S_FGAS] = self.S[K.S_FCHAIN]
+        self.S[K.S_HLAST] = -1.0
+        self._invalidate_params()
         K._update_params(self.P, self.LAW, self.S)
         self._hist_t = np.empty(0)
         self._hist_F = np.empty(0)
@@ -199,6 +201,10 @@ class PhysicsPlant:
         rate = n * bg * vmax * zmax ** (n - 1.0) + hi(bw.A) * hi(bw.alpha) / c01
         return 1.7 / rate
 
+    def _invalidate_params(self) -> None:
+        """Make the loop recompute the damper parameters at its next substep."""
+        self.S[K.S_PAR_I] = math.nan
+
     def _set_frequency(self, f: float) -> None:
         """Apply the frequency factors of the parameter laws for drive frequency ``f``."""
         d = self.config.damper
@@ -209,6 +215,7 @@ class PhysicsPlant:
             self.LAW[k, 1] = law.at_1A * ff
             self.LAW[k, 2] = cls
         self._freq = f
+        self._invalidate_params()
 
     def _rest_force(self) -> float:
         """Force through the chain with everything at rest at mid-stroke (the gas preload)."""
@@ -323,6 +330,7 @@ class PhysicsPlant:
             S[K.S_IMAG] = ia + c.remanence.fraction * pk * (1 - ia / pk) if pk > 0 else ia
         else:
             S[K.S_IMAG] = ia
+        self._invalidate_params()
         K._update_params(P, self.LAW, S)
         S[K.S_T] += left
         if len(self._hist_t):
