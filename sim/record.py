@@ -179,7 +179,10 @@ def record_campaign(
                 raise RecordingError(
                     str(p), "already exists (refusing to overwrite; pass --overwrite to replace)"
                 )
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RecordingError(str(out), f"cannot create the folder ({err})") from err
     plant = PhysicsPlant(sim.plant, seed=sim.seed)
     rows = ["run_index,test_id,kind,current_A,frequency_Hz,file"]
 
@@ -187,7 +190,10 @@ def record_campaign(
         channels = {"x_mm": rt.x_m * 1e3, "F_N": rt.F_N, "I_A": rt.I_A}
         if rt.T_C is not None:
             channels["T_C"] = rt.T_C
-        write_recording(path, rt.t, channels, rt.metadata, overwrite=overwrite)
+        try:
+            write_recording(path, rt.t, channels, rt.metadata, overwrite=overwrite)
+        except OSError as err:
+            raise RecordingError(str(path), f"cannot be written ({err})") from err
 
     # one writer thread formats test k while the compiled loop (which releases the GIL)
     # simulates test k + 1; at most one file is in flight, and its error surfaces here
