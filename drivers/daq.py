@@ -14,7 +14,9 @@ The DAQ speaks ASCII commands, one line each way (``\\n`` terminated), and strea
 While streaming the DAQ ignores everything except ``STOP``. The driver is handed an open
 pyserial-like transport (:class:`drivers.protocols.SerialTransport`); it never opens ports. Samples
 leave as :class:`rig.records.SampleBlock` in SI units (calibration ``gain * counts + offset``
-from the rig config), with the frames lost and CRC errors seen since the previous block. Time
+from the rig config). A block's ``lost_frames`` are the sequence gaps between the previous
+block's last frame and this block's last frame, and its ``crc_errors`` the CRC failures in the
+stream up to its last frame, so the counts do not depend on how reads were chunked. Time
 ``t`` is the DAQ's own sample clock: ``sequence / sample_rate_hz`` since ``START``.
 
 Faults: no frames within the timeout -> :class:`DeviceTimeout` (the stream may resume; nothing
@@ -61,10 +63,11 @@ class SerialDaq:
         self._streaming = False
         self._maybe_streaming = False
         self._link_ok = True
+        self._base_timeout = transport.timeout
         self._pending_seq = np.zeros(0, dtype=np.int64)
         self._pending_counts = np.zeros((0, self._n), dtype=np.int32)
-        self._lost = 0
-        self._crc = 0
+        self._pending_crc = np.zeros(0, dtype=np.int64)
+        self._last_emitted = -1
         self.device_frames_sent: int | None = None
 
     # ------------------------------------------------------------------ properties
@@ -143,8 +146,8 @@ class SerialDaq:
         self._parser.reset(expect_seq=0)
         self._pending_seq = np.zeros(0, dtype=np.int64)
         self._pending_counts = np.zeros((0, self._n), dtype=np.int32)
-        self._lost = 0
-        self._crc = 0
+        self._pending_crc = np.zeros(0, dtype=np.int64)
+        self._last_emitted = -1
         self._streaming = True
         self._maybe_streaming = True
         self.device_frames_sent = None
@@ -181,9 +184,11 @@ class SerialDaq:
             self._t.open()
         except OSError as err:
             self._link_ok = False
-            raise LinkError(self.name, f"cannot reopen the link: {err}") from err
+            raise LinkError(self.name, f"link down and cannot be reopened: {err}") from err
         self._link_ok = True
         self._parser.discard_buffer()
+        if self._t.timeout != self._base_timeout:
+            self._t.timeout = self._base_timeout
 
     def close(self) -> None:
         """Close the transport."""
@@ -210,13 +215,18 @@ class SerialDaq:
         if len(self._pending_seq) == 0:
             saved = self._t.timeout
             shorter = saved is None or timeout < saved
-            if shorter:
-                self._t.timeout = timeout
             try:
-                self._fill(timeout)
-            finally:
                 if shorter:
-                    self._t.timeout = saved
+                    self._t.timeout = timeout
+                self._fill(timeout)
+            except OSError as err:
+                raise self._link_lost(err, "reading frames") from err
+            finally:
+                if shorter and self._link_ok:
+                    try:
+                        self._t.timeout = saved
+                    except OSError:
+                        self._link_ok = False
         return self._emit(max_frames)
 
     def _fill(self, timeout: float) -> None:
@@ -240,23 +250,27 @@ class SerialDaq:
 
     def _take(self, data: bytes) -> None:
         batch = self._parser.feed(data)
-        self._lost += batch.lost_frames
-        self._crc += batch.crc_errors
         if len(batch):
             if len(self._pending_seq):
                 self._pending_seq = np.concatenate((self._pending_seq, batch.seq))
                 self._pending_counts = np.concatenate((self._pending_counts, batch.counts))
+                self._pending_crc = np.concatenate((self._pending_crc, batch.crc_before))
             else:
                 self._pending_seq = batch.seq
                 self._pending_counts = batch.counts
+                self._pending_crc = batch.crc_before
 
     def _emit(self, max_frames: int | None) -> SampleBlock:
         k = len(self._pending_seq) if max_frames is None else min(max_frames,
                                                                   len(self._pending_seq))
         seq = self._pending_seq[:k]
         counts = self._pending_counts[:k]
+        crc = int(self._pending_crc[:k].sum())
         self._pending_seq = self._pending_seq[k:]
         self._pending_counts = self._pending_counts[k:]
+        self._pending_crc = self._pending_crc[k:]
+        lost = int(seq[-1]) - self._last_emitted - k
+        self._last_emitted = int(seq[-1])
         si = counts * self._gain + self._offset
         columns = {c.signal: si[:, i] for i, c in enumerate(self._cfg.channels)}
         block = SampleBlock(
@@ -266,11 +280,9 @@ class SerialDaq:
             I_A=columns.get("I_A"),
             T_C=columns.get("T_C"),
             seq0=int(seq[0]),
-            lost_frames=self._lost,
-            crc_errors=self._crc,
+            lost_frames=lost,
+            crc_errors=crc,
         )
-        self._lost = 0
-        self._crc = 0
         return block
 
     # ------------------------------------------------------------------ plumbing

@@ -127,13 +127,15 @@ class FrameBatch:
     """Frames decoded from one :meth:`FrameParser.feed` call.
 
     ``seq`` is the unwrapped 64-bit sequence number of each frame; ``raw_seq`` the 32-bit value
-    on the wire; ``counts`` is (frames, channels) int32. ``lost_frames`` and ``crc_errors`` count
-    what this call detected.
+    on the wire; ``counts`` is (frames, channels) int32. ``crc_before[i]`` is the number of CRC
+    failures seen since the previous valid frame (so errors can be placed in the stream whatever
+    the chunking). ``lost_frames`` and ``crc_errors`` count what this call detected.
     """
 
     seq: np.ndarray
     raw_seq: np.ndarray
     counts: np.ndarray
+    crc_before: np.ndarray
     lost_frames: int
     crc_errors: int
     bytes_skipped: int
@@ -150,6 +152,7 @@ class FrameParser:
         self.size = frame_size(n_channels)
         self._buf = b""
         self._last_seq: int | None = None
+        self._crc_pending = 0
         self.frames = 0
         self.lost_frames = 0
         self.crc_errors = 0
@@ -162,6 +165,7 @@ class FrameParser:
         """
         self._buf = b""
         self._last_seq = None if expect_seq is None else expect_seq - 1
+        self._crc_pending = 0
 
     def discard_buffer(self) -> None:
         """Drop buffered bytes but keep the sequence state (after a reconnect)."""
@@ -178,6 +182,7 @@ class FrameParser:
         size = self.size
         pos = 0
         chunks: list[np.ndarray] = []
+        firsts: list[int] = []
         crc_errors = 0
         skipped = 0
         end = len(buf)
@@ -204,17 +209,26 @@ class FrameParser:
             good = k if bool(ok.all()) else int(np.argmin(ok))
             if good:
                 chunks.append(cand[:good])
+                firsts.append(self._crc_pending)
+                self._crc_pending = 0
                 pos += good * size
             if good < k:
                 crc_errors += 1
+                self._crc_pending += 1
                 skipped += 1
                 pos += 1
         self._buf = buf[pos:]
-        return self._finish(chunks, crc_errors, skipped)
+        return self._finish(chunks, firsts, crc_errors, skipped)
 
-    def _finish(self, chunks: list[np.ndarray], crc_errors: int, skipped: int) -> FrameBatch:
+    def _finish(self, chunks: list[np.ndarray], firsts: list[int], crc_errors: int,
+                skipped: int) -> FrameBatch:
         n = self.n_channels
         size = self.size
+        crc_before = np.zeros(sum(len(c) for c in chunks), dtype=np.int64)
+        at = 0
+        for c, k in zip(chunks, firsts, strict=True):
+            crc_before[at] = k
+            at += len(c)
         if chunks:
             rows = np.concatenate(chunks) if len(chunks) > 1 else chunks[0]
             raw_seq = np.ascontiguousarray(rows[:, 2:6]).view("<u4").ravel().astype(np.int64)
@@ -243,5 +257,5 @@ class FrameParser:
         self.lost_frames += lost
         self.crc_errors += crc_errors
         self.bytes_skipped += skipped
-        return FrameBatch(seq=seq, raw_seq=raw_seq, counts=counts, lost_frames=lost,
-                          crc_errors=crc_errors, bytes_skipped=skipped)
+        return FrameBatch(seq=seq, raw_seq=raw_seq, counts=counts, crc_before=crc_before,
+                          lost_frames=lost, crc_errors=crc_errors, bytes_skipped=skipped)

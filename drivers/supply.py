@@ -102,6 +102,8 @@ class ScpiSupply:
             self._write(self._cmd.output_off)
         got = self._read_output()
         if got is not None and got != on:
+            self._output = got
+            self.check_errors()  # the supply's own reason, if it queued one
             raise ProtocolError(self.name, f"output {'on' if on else 'off'} commanded but the "
                                            f"supply reports {'on' if got else 'off'}")
         self._output = on
@@ -179,7 +181,7 @@ class ScpiSupply:
             self._t.open()
         except OSError as err:
             self._link_ok = False
-            raise LinkError(self.name, f"cannot reopen the link: {err}") from err
+            raise LinkError(self.name, f"link down and cannot be reopened: {err}") from err
         self._link_ok = True
         self._setpoint = None
         self._output = None

@@ -9,6 +9,7 @@ from typing import Any
 # Modules that add a ``rig sim`` subcommand with ``register(simsub)``; one line each.
 SIM_COMMANDS: tuple[str, ...] = (
     "sim.record",
+    "sim.serve",
 )
 
 

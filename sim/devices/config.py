@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 __all__ = [
     "ActuatorFaults",
@@ -123,8 +123,16 @@ class SupplySimConfig(_Model):
 class DevicesConfig(_Model):
     """Simulated device settings: the clock, each device, and the faults to inject."""
 
-    speed: float | Literal["max", "realtime"] = "max"
+    speed: float | str = "max"
     actuator: ActuatorSimConfig = Field(default_factory=ActuatorSimConfig)
     daq: DaqSimConfig = Field(default_factory=DaqSimConfig)
     supply: SupplySimConfig = Field(default_factory=SupplySimConfig)
 
+    @field_validator("speed")
+    @classmethod
+    def _speed(cls, v: float | str) -> float | str:
+        if v in ("max", "realtime"):
+            return v
+        if isinstance(v, int | float) and not isinstance(v, bool) and v > 0:
+            return float(v)
+        raise ValueError(f"expected 'max', 'realtime' or a positive factor, got {v!r}")

@@ -20,6 +20,7 @@ import shutil
 import tempfile
 from pathlib import Path
 from types import TracebackType
+from typing import cast
 
 from rig.config import RigConfig, RtuLink, SerialPortConfig, TcpLink, default_rig_config
 from sim.config import SimConfig
@@ -107,7 +108,7 @@ def start_simulated_rig(sim_config: SimConfig | None = None, plant: Plant | None
     sim_config = sim_config or SimConfig()
     base = rig_config or default_rig_config()
     devices = sim_config.devices
-    clock = VirtualClock(devices.speed if speed is None else speed)
+    clock = VirtualClock(cast(Speed, devices.speed) if speed is None else speed)
     world = SimWorld(plant if plant is not None else SimplePlant(), clock)
     directory = Path(tempfile.mkdtemp(prefix="rig-sim-"))
     started: list[ActuatorEmulator | DaqEmulator | SupplyEmulator] = []

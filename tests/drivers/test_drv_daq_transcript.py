@@ -56,7 +56,7 @@ def test_initialize_zero_start_read_stop_bytes(cfg: DaqConfig) -> None:
     port.check()
 
 
-def test_gaps_and_crc_errors_are_reported_once_in_the_next_block(cfg: DaqConfig) -> None:
+def test_gaps_and_crc_errors_are_reported_with_the_block_they_precede(cfg: DaqConfig) -> None:
     counts = np.arange(40).reshape(10, 4) * 1000
     frames = bytearray(encode_frames(0, counts))
     frames[3 * 24 + 9] ^= 0x10           # frame 3: CRC error
@@ -67,10 +67,10 @@ def test_gaps_and_crc_errors_are_reported_once_in_the_next_block(cfg: DaqConfig)
     daq.start()
     b1 = daq.read_block(max_frames=4)
     assert b1.seq0 == 0 and len(b1) == 4
-    assert (b1.lost_frames, b1.crc_errors) == (2, 1)   # detected while parsing the whole read
+    assert (b1.lost_frames, b1.crc_errors) == (1, 1)   # frames 0 1 2 4: frame 3 bad
     b2 = daq.read_block()
     assert b2.seq0 == 5
-    assert (b2.lost_frames, b2.crc_errors) == (0, 0)
+    assert (b2.lost_frames, b2.crc_errors) == (1, 0)   # frames 5 7 8 9: frame 6 missing
     seqs = np.concatenate([b1.t, b2.t]) * 5000
     assert np.rint(seqs).astype(int).tolist() == [0, 1, 2, 4, 5, 7, 8, 9]
     assert b2.x_m.tolist() == pytest.approx((counts[[5, 7, 8, 9], 0] * 1e-8).tolist())
@@ -132,7 +132,7 @@ def test_silence_is_a_timeout_and_a_dead_port_a_link_error_then_reconnect(
     with pytest.raises(LinkError, match="link lost while reading frames"):
         daq.read_block()
     port.fail_open = OSError("could not open port /tmp/x/daq: No such file")
-    with pytest.raises(LinkError, match="cannot reopen the link"):
+    with pytest.raises(LinkError, match="link down and cannot be reopened"):
         daq.read_block()
     port.add((None, F1))
     block = daq.read_block()   # reopened; frame 1 arrives
