@@ -1,0 +1,151 @@
+"""Transport benchmark: DAQ frames over a pseudo-terminal, Modbus round trips on localhost.
+
+Measures, through the real drivers (``rig.wiring.open_rig``) against the emulators running in
+their own process (``rig sim serve``, as the real devices would be):
+
+1. DAQ streaming, paced like the hardware (``--speed realtime``) at ``--rate`` Hz x 4 channels for
+   ``--seconds``: sustained sample rate and frames lost / CRC errors (must be zero);
+2. DAQ streaming as fast as the driver reads (``--speed max``): the receive path's ceiling;
+3. Modbus round-trip time of one status read (function 3, 4 registers) and one heartbeat write
+   (function 6), TCP on 127.0.0.1 and RTU over a pseudo-terminal: median and p99.
+
+Printed side by side with the targets of issue 3 (>= 20 kHz x 4 channels with zero lost frames;
+Modbus TCP p99 <= 5 ms) and the ratio. Usage::
+
+    python benchmarks/bench_transport.py [--rate 20000] [--seconds 5] [--requests 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.config import RigConfig, load_rig_config  # noqa: E402
+from rig.wiring import open_actuator, open_daq  # noqa: E402
+
+TARGET_RATE_HZ = 20_000.0
+TARGET_P99_MS = 5.0
+
+
+@contextmanager
+def served(speed: str, link: str = "tcp") -> Iterator[RigConfig]:
+    """``rig sim serve`` in a subprocess; yields the rig config that reaches it."""
+    with tempfile.TemporaryDirectory(prefix="bench-transport-") as tmp:
+        sim = Path(tmp) / "sim.toml"
+        sim.write_text(f'[devices.actuator]\nlink = "{link}"\n', encoding="utf-8")
+        rig_toml = Path(tmp) / "rig.toml"
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "rig", "sim", "serve", "--plant", "simple", "--speed", speed,
+             "--config", str(sim), "--write-rig-config", str(rig_toml)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            assert proc.stdout is not None
+            while True:
+                line = proc.stdout.readline()
+                if not line:
+                    raise RuntimeError(f"rig sim serve failed: {proc.stderr.read()}")  # type: ignore[union-attr]
+                if line.startswith("Ctrl-C"):
+                    break
+            yield load_rig_config(rig_toml)
+        finally:
+            proc.terminate()
+            proc.communicate(timeout=20)
+
+
+def stream(cfg: RigConfig, rate: int, seconds: float) -> tuple[float, int, int, int]:
+    """Stream for ``seconds`` of wall time; returns (sample rate, frames, lost, crc errors)."""
+    daq = open_daq(cfg)
+    try:
+        daq.initialize()
+        daq.configure(rate)
+        daq.start()
+        first = daq.read_block()
+        frames, lost, crc = 0, first.lost_frames, first.crc_errors
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            b = daq.read_block()
+            frames += len(b)
+            lost += b.lost_frames
+            crc += b.crc_errors
+        wall = time.perf_counter() - t0
+        daq.stop()
+    finally:
+        daq.close()
+    return frames / wall, frames, lost, crc
+
+
+def round_trips(fn: Callable[[], object], n: int) -> tuple[float, float]:
+    """Median and p99 of ``n`` calls, in milliseconds."""
+    for _ in range(20):
+        fn()
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    times.sort()
+    return statistics.median(times), times[min(n - 1, int(0.99 * n))]
+
+
+def modbus(cfg: RigConfig, n: int) -> dict[str, tuple[float, float]]:
+    act = open_actuator(cfg)
+    try:
+        act.initialize()
+        return {"status read (fc 3, 4 regs)": round_trips(act.status, n),
+                "heartbeat write (fc 6)": round_trips(act.heartbeat, n)}
+    finally:
+        act.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=int, default=20_000, help="DAQ sample rate [Hz]")
+    ap.add_argument("--seconds", type=float, default=5.0, help="streaming time per run [s]")
+    ap.add_argument("--requests", type=int, default=2000, help="Modbus requests per measure")
+    args = ap.parse_args(argv)
+
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"bench_transport: {os.cpu_count()} CPUs, load average {load}, "
+          f"Python {sys.version.split()[0]}")
+    print("DAQ over a pseudo-terminal, 4 channels, 24-byte frames (emulator in its own process)")
+    with served("realtime") as cfg:
+        rate, frames, lost, crc = stream(cfg, args.rate, args.seconds)
+    ok = "OK" if lost == 0 and crc == 0 and rate >= TARGET_RATE_HZ * 0.99 else "MISSED"
+    print(f"  paced at {args.rate} Hz  : {rate:9.0f} samples/s sustained over {args.seconds:g} s"
+          f"  ({frames} frames, {lost} lost, {crc} CRC errors)")
+    print(f"    target >= {TARGET_RATE_HZ:.0f} Hz x 4 ch, 0 lost: ratio "
+          f"{rate / TARGET_RATE_HZ:.2f}  {ok}")
+    with served("max") as cfg:
+        rate_max, frames, lost, crc = stream(cfg, args.rate, args.seconds)
+    print(f"  as fast as read      : {rate_max:9.0f} samples/s sustained over {args.seconds:g} s"
+          f"  ({frames} frames, {lost} lost, {crc} CRC errors)")
+    print(f"    ceiling / target   : ratio {rate_max / TARGET_RATE_HZ:.2f}")
+
+    print(f"Modbus round trip through the actuator driver ({args.requests} requests each)")
+    for link in ("tcp", "rtu"):
+        with served("realtime", link) as cfg:
+            results = modbus(cfg, args.requests)
+        where = "TCP 127.0.0.1" if link == "tcp" else "RTU over a pty"
+        for what, (med, p99) in results.items():
+            line = f"  {where:15s} {what:27s}: median {med:6.3f} ms  p99 {p99:6.3f} ms"
+            if link == "tcp":
+                line += (f"   target p99 <= {TARGET_P99_MS:g} ms: ratio {p99 / TARGET_P99_MS:.2f} "
+                         f"{'OK' if p99 <= TARGET_P99_MS else 'MISSED'}")
+            print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
