@@ -561,8 +561,13 @@ def fit_bouc_wen(
         q0 = np.array([math.log(p0["alpha"] * scale ** 0.5), math.log(p0["beta"] * scale),
                        math.log(p0["gamma"] * scale), math.log(p0["c0"]), math.log(p0["c1"]),
                        0.0, 0.0] + ([0.0] if offset else []))
-        lo = np.array([-np.inf] * 5 + [0.0, 0.0] + ([-np.inf] if offset else []))
-        hi = np.array([np.inf] * 5 + [np.inf, np.inf] + ([np.inf] if offset else []))
+        # physical bounds in log space (SI): alpha 1e-2..1e10 N/m, beta and gamma
+        # 1e-3..1e13 1/m^2, c0 and c1 1e-2..1e8 N s/m (also keeps exp() finite)
+        lo = np.array([math.log(1e-2), math.log(1e-3), math.log(1e-3), math.log(1e-2),
+                       math.log(1e-2), 0.0, 0.0] + ([-np.inf] if offset else []))
+        hi = np.array([math.log(1e10), math.log(1e13), math.log(1e13), math.log(1e8),
+                       math.log(1e8), np.inf, np.inf] + ([np.inf] if offset else []))
+        q0 = np.clip(q0, lo + 1e-9, np.where(np.isfinite(hi), hi - 1e-9, hi))
         try:
             res = least_squares(resid, q0, bounds=(lo, hi), method="trf", x_scale="jac",
                                 max_nfev=200, ftol=1e-9, xtol=1e-9)
