@@ -21,6 +21,7 @@ configured timeout; call :meth:`heartbeat` at least every ``heartbeat_period_s``
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
@@ -32,6 +33,11 @@ from rig.config import ActuatorConfig, Limits, RegisterField
 from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
 
 __all__ = ["EXCEPTION_NAMES", "ModbusActuator"]
+
+# pymodbus logs every retry and timeout; the driver reports them as rig errors instead. A
+# NullHandler keeps Python's last-resort handler from printing them; an application that
+# configures logging still receives them.
+logging.getLogger("pymodbus").addHandler(logging.NullHandler())
 
 EXCEPTION_NAMES = {
     1: "illegal function",

@@ -21,6 +21,7 @@ the pseudo-terminal is hung up), after which it comes back on the same address.
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
 import threading
 import time
@@ -41,6 +42,11 @@ from sim.devices.pty import PtyPort
 from sim.devices.world import SimWorld
 
 __all__ = ["FAULT_WATCHDOG", "ActuatorEmulator", "DriveModel", "RequestRecord"]
+
+# pymodbus logs every retry and timeout; the driver reports them as rig errors instead. A
+# NullHandler keeps Python's last-resort handler from printing them; an application that
+# configures logging still receives them.
+logging.getLogger("pymodbus").addHandler(logging.NullHandler())
 
 FAULT_WATCHDOG = 3
 _TICK_S = 0.01
@@ -248,6 +254,7 @@ class ActuatorEmulator:
                                         daemon=True)
         self._server: ModbusTcpServer | ModbusSerialServer | None = None
         self._tick_task: asyncio.Task[None] | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
         self._server_pty: PtyPort | None = None
         self._client_pty: PtyPort | None = None
         self.error: BaseException | None = None
@@ -369,7 +376,7 @@ class ActuatorEmulator:
         self._suppress = False
         if f.disconnect_after_requests is not None and k == f.disconnect_after_requests + 1:
             self._suppress = True
-            self._loop.call_soon(lambda: self._loop.create_task(self._outage(f.disconnect_s)))
+            self._loop.call_soon(self._start_outage, f.disconnect_s)
         if f.silent_after_requests is not None and k == f.silent_after_requests + 1:
             self._silent_until = now + f.silent_s
         if now < self._silent_until or self._down:
@@ -408,6 +415,11 @@ class ActuatorEmulator:
             if 0 <= i < len(registers):
                 registers[i] = w
         return None
+
+    def _start_outage(self, seconds: float) -> None:
+        task = self._loop.create_task(self._outage(seconds))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     async def _outage(self, seconds: float) -> None:
         self._down = True

@@ -23,7 +23,7 @@ def fast_rig_config() -> RigConfig:
             "timeout_s": 0.2, "retries": 1,
             "watchdog": c.actuator.watchdog.model_copy(update={"period_s": 0.1,
                                                                "timeout_s": 3.0})}),
-        "daq": c.daq.model_copy(update={"timeout_s": 0.3}),
+        "daq": c.daq.model_copy(update={"timeout_s": 1.0}),
         "supply": c.supply.model_copy(update={"timeout_s": 0.2, "slew_rate_A_s": 50.0}),
     })
 

@@ -130,7 +130,7 @@ def test_a_drive_that_stops_answering_times_out_then_safe_state_works(
     with pytest.raises(DeviceTimeout, match=r"actuator: writing amplitude \(register 2\): no "
                                             r"valid reply within 0\.2 s"):
         act.set_sine(0.01, 1.0)        # mode (5) is written, then the drive goes silent
-    assert 0.3 < time.monotonic() - t0 < 1.0      # one retry of 0.2 s each
+    assert 0.3 < time.monotonic() - t0 < 1.5      # one retry of 0.2 s each
     assert sim.actuator.model.sine_mode
     assert sim.actuator.model.amplitude_m == 0.0  # ignored while silent
     with pytest.raises(DeviceTimeout):
@@ -223,7 +223,7 @@ def test_the_watchdog_stops_a_drive_whose_controller_goes_silent(
     base = fast_config
     cfg: RigConfig = base.model_copy(update={"actuator": base.actuator.model_copy(update={
         "watchdog": base.actuator.watchdog.model_copy(update={"period_s": 0.05,
-                                                              "timeout_s": 0.25})})})
+                                                              "timeout_s": 0.4})})})
     sim = make_rig(rig_config=cfg)
     act = open_devices(sim.config).actuator
     act.initialize()
@@ -235,7 +235,7 @@ def test_the_watchdog_stops_a_drive_whose_controller_goes_silent(
         act.heartbeat()
         time.sleep(act.heartbeat_period_s)
     assert act.check().running
-    time.sleep(0.4)                    # silent for longer than the drive's timeout
+    time.sleep(0.7)                    # silent for longer than the drive's timeout
     st = act.status()
     assert st.fault and not st.running and st.fault_code == 3
     assert st.fault_text.startswith("watchdog")

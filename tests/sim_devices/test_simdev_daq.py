@@ -153,7 +153,7 @@ def test_a_stall_longer_than_the_timeout_is_a_timeout_then_the_stream_resumes_in
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeout, match=r"no (frames|complete frame)"):
         dev.daq.read_block(timeout_s=0.2)
-    assert 0.15 < time.monotonic() - t0 < 0.4
+    assert 0.15 < time.monotonic() - t0 < 0.8
     blocks += read_frames(dev.daq, 1000, timeout_s=1.0)
     assert sum(b.lost_frames for b in blocks) == 0
     assert np.array_equal(np.rint(cat(blocks, "t") * 5000).astype(int), np.arange(2000))

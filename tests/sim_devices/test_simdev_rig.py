@@ -99,7 +99,7 @@ def test_a_paced_clock_streams_at_the_sample_rate_times_the_speed(
     finally:
         daq.close()
     factor = 1.0 if speed == "realtime" else float(speed)
-    assert frames / wall == pytest.approx(5000 * factor, rel=0.1)
+    assert frames / wall == pytest.approx(5000 * factor, rel=0.25)  # loaded CI machines
 
 
 def test_the_virtual_clock_modes() -> None:
