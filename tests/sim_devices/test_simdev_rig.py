@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rig.config import RigConfig, SerialPortConfig, load_rig_config
-from rig.errors import LinkError
+from rig.errors import DeviceTimeout, LinkError
 from rig.wiring import RigDevices, open_daq, open_rig, open_supply
 from sim.devices.rig import SimulatedRig
 from sim.devices.world import SimWorld, VirtualClock
@@ -229,3 +229,22 @@ def test_rig_sim_serve_reports_a_bad_config_in_one_line(tmp_path: Path) -> None:
     assert "devices.speed" in r.stderr and "'max', 'realtime' or a positive factor" in r.stderr
     assert r.stderr.count("\n") == 1
     assert "Traceback" not in r.stderr
+
+
+def test_rig_safe_state_makes_every_device_safe_even_if_one_fails(
+    make_rig: Callable[..., SimulatedRig], open_devices: Callable[..., RigDevices]
+) -> None:
+    sim = make_rig({"actuator": {"faults": {"silent_after_requests": 7, "silent_s": 2.0}}})
+    dev = open_devices(sim.config)
+    dev.actuator.initialize()
+    dev.actuator.enable()
+    dev.actuator.set_sine(0.01, 1.0)             # requests 5-7; then the drive goes silent
+    dev.supply.initialize()
+    dev.supply.set_output(True)
+    dev.supply.set_current(1.0)
+    dev.daq.start()
+    dev.daq.read_block()
+    with pytest.raises(DeviceTimeout, match="actuator: safe state not confirmed"):
+        dev.safe_state()
+    assert (sim.supply.setpoint, sim.supply.output) == (0.0, False)   # still made safe
+    assert not sim.daq.streaming
