@@ -16,6 +16,7 @@ from typing import Any
 
 from drivers.actuator import ModbusActuator
 from drivers.daq import SerialDaq
+from drivers.protocols import Actuator, CoilSupply, Daq
 from drivers.supply import ScpiSupply
 from rig.config import ActuatorConfig, RigConfig, SerialPortConfig, TcpLink
 from rig.errors import DeviceError, LinkError
@@ -131,3 +132,8 @@ def open_rig(config: RigConfig) -> RigDevices:
         actuator.close()
         raise
     return RigDevices(actuator, daq, supply)
+
+
+def _conforms(a: ModbusActuator, d: SerialDaq, s: ScpiSupply) -> tuple[Actuator, Daq, CoilSupply]:
+    """Never called: lets mypy check that the drivers implement the Protocols."""
+    return a, d, s
