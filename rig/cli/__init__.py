@@ -18,6 +18,7 @@ from rig.errors import RigError
 COMMANDS: tuple[str, ...] = (
     "rig.cli.fit",
     "rig.cli.export",
+    "rig.cli.run",
     "sim.cli",
 )
 

@@ -1,0 +1,1252 @@
+"""The engine: runs a plan (:mod:`sequences.sequencer`) on the rig through the device Protocols.
+
+The engine knows three devices only by their Protocols (:class:`drivers.protocols.Actuator`,
+:class:`~drivers.protocols.Daq`, :class:`~drivers.protocols.CoilSupply`), so the same engine runs
+the dyno and the simulated rig. It writes no file and no terminal output: every record goes to
+one :class:`rig.sinks.Sink` (in practice a :class:`rig.sinks.Fanout` of a
+:class:`BackgroundSink` around the :class:`rig.sinks.LogSink`, and the live view).
+
+Acquisition
+    While the campaign runs the DAQ streams continuously; every sample block is read in the
+    engine's thread, published, checked by the interlocks, and cut into whole cycles
+    (:class:`rig.analysis.online.CycleSplitter`). Whatever else the engine is waiting for (a
+    current ramp, settling, the rod coming to rest, the last fits of a test, a cooling pause) it
+    waits *by reading blocks*, so the interlocks and the drive's heartbeat never pause. The
+    supply driver's ramp sleeps go through a :class:`Pacer`, which reads the DAQ for that long
+    instead of sleeping. During a pause the DAQ streams at ``monitor_rate_hz``.
+
+On-line identification
+    Each recorded cycle is published as a :class:`rig.records.CycleRecord` (kinematics from the
+    Fourier series) and queued to a fitter in a worker thread (or process), which runs
+    :func:`rig.analysis.online.fit_cycle` on the cycle decimated to about
+    ``fit_points_per_cycle`` samples. Results come back on a queue and are published by the
+    engine thread. ``FitRecord.latency_s`` is the time from the moment the cycle's last sample
+    was read to the moment its fit was ready (queueing included). A test ends only after its
+    fits (or after ``fit_timeout_s``, with an event).
+
+Interlocks (every block, and the device checks every heartbeat period)
+    ``force``  ``|F| > limits.max_force_N``;  ``stroke``  ``|x| > limits.max_stroke_mm`` or the
+    drive reporting its travel limit;  ``current``  measured ``|I| > limits.max_current_A``;
+    ``temperature``  ``T > limits.max_temperature_C``;  ``lost_frames``  more than
+    ``max_lost_frames`` DAQ frames lost in a test;  ``heartbeat``  the drive's heartbeat written
+    later than its watchdog timeout, or the drive's watchdog fault;  ``device faults``  the
+    drive's fault flag, the supply's error queue, a DAQ that stops delivering, any device error;
+    ``motion``  no whole cycle when one is due, or the rod not coming to rest after a stop.
+
+A trip (or a device fault, or Ctrl-C) stops everything at once: every driver's
+``safe_state()`` (actuator stopped and disabled, coil current ramped to zero and output off,
+DAQ stopped), then an :class:`rig.records.EventRecord` with the reason (kind ``trip``, ``fault``
+or ``interrupt``) and a ``safe_state`` event saying whether the safe state was confirmed, then
+the test ends incomplete. With ``on_trip="pause"`` the engine then asks its operator whether to
+retry the test, skip it or stop; otherwise (and always on Ctrl-C) the campaign ends. Every
+exit path, an unexpected exception included, runs the safe state in a ``finally``.
+
+Ctrl-C: while :meth:`Engine.run` runs in the main thread it installs a SIGINT handler that
+asks the engine to stop at the next block (a clean stop, not an exception in the middle of a
+driver transaction); a second Ctrl-C raises ``KeyboardInterrupt`` at once; SIGINT is held back
+while the safe state is being reached. A ``KeyboardInterrupt`` from anywhere (a sink, say) is
+handled like the first Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import queue
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from drivers.protocols import Actuator, CoilSupply, Daq
+from rig.analysis.online import ONLINE_MODELS, CycleSplitter, fit_cycle
+from rig.analysis.signal import fourier_kinematics
+from rig.config import Limits
+from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, RigError
+from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.sinks import BaseSink, Sink, SpecLike
+from sequences.campaign import Campaign, TestSpec
+from sequences.sequencer import (
+    BeginTest,
+    EndTest,
+    Finish,
+    ForceEstimate,
+    Initialize,
+    Pause,
+    PlanOptions,
+    Record,
+    SetCurrent,
+    Settle,
+    StartMotion,
+    Step,
+    StopMotion,
+    check_envelope,
+    plan,
+)
+
+__all__ = [
+    "BackgroundSink",
+    "Decision",
+    "Engine",
+    "EngineOptions",
+    "Operator",
+    "Pacer",
+    "ProcessFitter",
+    "RunSummary",
+    "ThreadFitter",
+    "cycle_stats",
+    "run_campaign",
+]
+
+Array = np.ndarray
+Decision = Literal["retry", "skip", "stop"]
+Operator = Callable[[EventRecord], Decision]
+Outcome = Literal["completed", "stopped", "interrupted", "failed"]
+
+
+# ----------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class EngineOptions:
+    """How the engine runs a plan (the campaign and the rig config say *what* it runs).
+
+    ``heartbeat_timeout_s`` is the drive's watchdog timeout: a heartbeat written later than that
+    is a trip (the drive will have stopped itself). ``None`` leaves that check to the drive.
+    """
+
+    on_trip: Literal["stop", "pause"] = "stop"
+    fit_models: tuple[str, ...] = ONLINE_MODELS
+    fit_points_per_cycle: int = 500
+    fit_timeout_s: float = 60.0
+    fitter: Literal["thread", "process"] = "thread"
+    max_lost_frames: int = 10
+    heartbeat_timeout_s: float | None = None
+    supply_check_period_s: float = 0.25
+    monitor_rate_hz: int = 200
+    stop_timeout_cycles: float = 4.0
+    record_timeout_cycles: float = 3.0
+    daq_timeout_s: float | None = None
+    handle_sigint: bool = True
+
+    def __post_init__(self) -> None:
+        if self.fit_points_per_cycle < 16:
+            raise ValueError("fit_points_per_cycle must be at least 16")
+        if self.max_lost_frames < 0:
+            raise ValueError("max_lost_frames must be >= 0")
+
+
+# ----------------------------------------------------------------------------- BLAS threads
+
+
+def _blas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
+    """(set, get) of the thread count of every OpenBLAS loaded in this process (Linux)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
+            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and "/" in ln}
+    except OSError:
+        return []
+    out: list[tuple[Callable[[int], None], Callable[[], int]]] = []
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for prefix, suffix in (("scipy_openblas", "64_"), ("scipy_openblas", ""),
+                               ("openblas", "64_"), ("openblas", "")):
+            try:
+                setter = getattr(lib, f"{prefix}_set_num_threads{suffix}")
+                getter = getattr(lib, f"{prefix}_get_num_threads{suffix}")
+            except AttributeError:
+                continue
+            getter.restype = ctypes.c_int
+            out.append((setter, getter))
+            break
+    return out
+
+
+@contextlib.contextmanager
+def blas_threads(n: int) -> Iterator[None]:
+    """Limit every loaded OpenBLAS to ``n`` threads for the duration (no-op where unknown).
+
+    Multi-threaded BLAS spins its threads on every small least-squares solve; on a busy
+    machine that starves the acquisition thread for hundreds of milliseconds (long enough
+    for the drive's watchdog). The engine's solves are small, so one thread is also faster.
+    """
+    setters = _blas_setters()
+    saved = [get() for _, get in setters]
+    for set_, _ in setters:
+        set_(n)
+    try:
+        yield
+    finally:
+        for (set_, _), k in zip(setters, saved, strict=True):
+            set_(k)
+
+
+# ----------------------------------------------------------------------------- pacer
+
+
+class Pacer:
+    """The supply driver's ``sleep``, routed through the engine.
+
+    Hand :meth:`sleep` to the supply driver (``rig.wiring.open_supply(config, sleep=...)``);
+    while the engine streams the DAQ it spends that time reading sample blocks (so interlocks
+    and heartbeats go on during a ramp, and a simulated rig at ``max`` speed ramps at the slew
+    rate in its own time); otherwise it really sleeps.
+    """
+
+    def __init__(self, sleep: Callable[[float], None] = time.sleep) -> None:
+        self._sleep = sleep
+        self.pump: Callable[[float], None] | None = None
+
+    def sleep(self, seconds: float) -> None:
+        """Wait ``seconds`` of rig time."""
+        pump = self.pump
+        if pump is None:
+            self._sleep(seconds)
+        else:
+            pump(seconds)
+
+
+# ----------------------------------------------------------------------------- background sink
+
+
+class BackgroundSink(BaseSink):
+    """Runs another sink in its own thread, so a slow disk never stalls acquisition.
+
+    Records are queued in order and delivered in order. If the inner sink fails, every later
+    call (and :meth:`close`) raises that error in the caller's thread, and nothing more is
+    delivered to it.
+    """
+
+    def __init__(self, inner: Sink, *, name: str = "sink-writer", maxsize: int = 20_000) -> None:
+        self.inner = inner
+        self._q: queue.Queue[tuple[str, tuple[Any, ...]] | None] = queue.Queue(maxsize)
+        self.error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
+        self._thread.start()
+
+    def _main(self) -> None:
+        while True:
+            item = self._q.get()
+            try:
+                if item is None:
+                    return
+                if self.error is None:
+                    method, args = item
+                    try:
+                        getattr(self.inner, method)(*args)
+                    except BaseException as err:  # handed to the engine's thread
+                        self.error = err
+            finally:
+                self._q.task_done()
+
+    def _put(self, method: str, *args: Any) -> None:
+        if self.error is not None:
+            raise self.error
+        if self._closed:
+            raise RuntimeError("BackgroundSink is closed")
+        self._q.put((method, args))
+
+    def flush(self, timeout_s: float | None = None) -> None:
+        """Wait until everything queued so far has been delivered; raise its error if any."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while self._q.unfinished_tasks:
+            if deadline is not None and time.monotonic() > deadline:
+                raise TimeoutError("sink did not catch up")
+            time.sleep(0.002)
+        if self.error is not None:
+            raise self.error
+
+    def check(self) -> None:
+        """Raise the inner sink's error, if it failed."""
+        if self.error is not None:
+            raise self.error
+
+    def on_test_start(self, spec: SpecLike) -> None:
+        """Queue."""
+        self._put("on_test_start", spec)
+
+    def on_block(self, block: SampleBlock) -> None:
+        """Queue."""
+        self._put("on_block", block)
+
+    def on_cycle(self, cycle: CycleRecord) -> None:
+        """Queue."""
+        self._put("on_cycle", cycle)
+
+    def on_fit(self, fit: FitRecord) -> None:
+        """Queue."""
+        self._put("on_fit", fit)
+
+    def on_event(self, event: EventRecord) -> None:
+        """Queue."""
+        self._put("on_event", event)
+
+    def on_test_end(self, test_id: str, completed: bool) -> None:
+        """Queue."""
+        self._put("on_test_end", test_id, completed)
+
+    def close(self) -> None:
+        """Deliver everything queued, close the inner sink, stop the thread."""
+        if self._closed:
+            self.check()
+            return
+        if self.error is None:
+            self._q.put(("close", ()))
+        self._closed = True
+        self._q.put(None)
+        self._thread.join()
+        self.check()
+
+
+# ----------------------------------------------------------------------------- fitters
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """One cycle waiting for its fit."""
+
+    test_id: str
+    index: int
+    t: Array
+    x: Array
+    F: Array
+    frequency_hz: float
+    t_ready: float
+
+
+@dataclass(frozen=True)
+class FitOutcome:
+    """A fitter's answer: the record, or the error that prevented it."""
+
+    job: FitJob
+    record: FitRecord | None
+    error: str | None
+    compute_s: float
+
+
+def _fit_job(t: Array, x: Array, F: Array, frequency_hz: float,
+             models: tuple[str, ...]) -> tuple[dict[str, Any], float]:
+    """Run one fit (also in a worker process); returns the FitRecord fields and compute time."""
+    fit = fit_cycle(t, x, F, frequency_hz, models)
+    rec = fit.record("", 0)
+    return ({"energy_J": rec.energy_J, "Ceq_Ns_m": rec.Ceq_Ns_m,
+             "Kstorage_N_m": rec.Kstorage_N_m, "Kloss_N_m": rec.Kloss_N_m,
+             "models": rec.models}, fit.latency_s)
+
+
+def _outcome(job: FitJob, fields: dict[str, Any] | None, compute_s: float,
+             error: str | None, done: float) -> FitOutcome:
+    if fields is None:
+        return FitOutcome(job, None, error, compute_s)
+    rec = FitRecord(test_id=job.test_id, cycle_index=job.index, latency_s=done - job.t_ready,
+                    **fields)
+    return FitOutcome(job, rec, None, compute_s)
+
+
+class ThreadFitter:
+    """Fits cycles in one worker thread; :meth:`poll` hands back what is done."""
+
+    def __init__(self, models: Sequence[str] = ONLINE_MODELS,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self.models = tuple(models)
+        self._clock = clock
+        self._jobs: queue.Queue[FitJob | None] = queue.Queue()
+        self._done: queue.Queue[FitOutcome] = queue.Queue()
+        self._outstanding: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._main, name="online-fitter", daemon=True)
+        self._thread.start()
+
+    def _main(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                fields, compute = _fit_job(job.t, job.x, job.F, job.frequency_hz, self.models)
+                out = _outcome(job, fields, compute, None, self._clock())
+            except Exception as err:  # reported as an event, never fatal to acquisition
+                out = _outcome(job, None, 0.0, f"{type(err).__name__}: {err}", self._clock())
+            self._done.put(out)
+
+    def submit(self, job: FitJob) -> None:
+        """Queue a cycle for fitting."""
+        with self._lock:
+            self._outstanding[job.test_id] = self._outstanding.get(job.test_id, 0) + 1
+        self._jobs.put(job)
+
+    def poll(self) -> list[FitOutcome]:
+        """Every result ready now."""
+        out: list[FitOutcome] = []
+        while True:
+            try:
+                r = self._done.get_nowait()
+            except queue.Empty:
+                break
+            with self._lock:
+                self._outstanding[r.job.test_id] -= 1
+            out.append(r)
+        return out
+
+    def outstanding(self, test_id: str) -> int:
+        """Fits of ``test_id`` submitted and not yet handed back by :meth:`poll`."""
+        with self._lock:
+            return self._outstanding.get(test_id, 0)
+
+    def close(self) -> None:
+        """Stop the worker (a fit in progress is finished first, at most a few seconds)."""
+        self._jobs.put(None)
+        self._thread.join(30.0)
+
+
+class ProcessFitter:
+    """Fits cycles in one worker process (its own interpreter: no GIL shared with acquisition)."""
+
+    def __init__(self, models: Sequence[str] = ONLINE_MODELS,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        import multiprocessing
+        from concurrent.futures import Future, ProcessPoolExecutor
+
+        self.models = tuple(models)
+        self._clock = clock
+        import os
+
+        # the worker's BLAS single-threaded too (read when the child loads numpy)
+        saved = os.environ.get("OPENBLAS_NUM_THREADS")
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+        try:
+            self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+            self._pool.submit(int, 0).result()  # the worker process starts now
+        finally:
+            if saved is None:
+                del os.environ["OPENBLAS_NUM_THREADS"]
+            else:
+                os.environ["OPENBLAS_NUM_THREADS"] = saved
+        self._Future = Future
+        self._done: queue.Queue[FitOutcome] = queue.Queue()
+        self._outstanding: dict[str, int] = {}
+        self._lock = threading.Lock()
+        # warm the worker up (imports, compiled kernels) before the first real cycle
+        w = 2 * math.pi
+        t = np.arange(200) / 200.0
+        self._pool.submit(_fit_job, t, 0.01 * np.sin(w * t), 100 * np.cos(w * t), 1.0,
+                          self.models).result()
+
+    def submit(self, job: FitJob) -> None:
+        """Queue a cycle for fitting."""
+        with self._lock:
+            self._outstanding[job.test_id] = self._outstanding.get(job.test_id, 0) + 1
+        fut = self._pool.submit(_fit_job, job.t, job.x, job.F, job.frequency_hz, self.models)
+
+        def done(f: Any) -> None:
+            now = self._clock()
+            try:
+                fields, compute = f.result()
+                self._done.put(_outcome(job, fields, compute, None, now))
+            except Exception as err:  # reported as an event
+                self._done.put(_outcome(job, None, 0.0, f"{type(err).__name__}: {err}", now))
+
+        fut.add_done_callback(done)
+
+    def poll(self) -> list[FitOutcome]:
+        """Every result ready now."""
+        out: list[FitOutcome] = []
+        while True:
+            try:
+                r = self._done.get_nowait()
+            except queue.Empty:
+                break
+            with self._lock:
+                self._outstanding[r.job.test_id] -= 1
+            out.append(r)
+        return out
+
+    def outstanding(self, test_id: str) -> int:
+        """Fits of ``test_id`` submitted and not yet handed back by :meth:`poll`."""
+        with self._lock:
+            return self._outstanding.get(test_id, 0)
+
+    def close(self) -> None:
+        """Stop the worker process."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+# ----------------------------------------------------------------------------- cycle statistics
+
+
+@dataclass(frozen=True)
+class CycleStats:
+    """What settling compares from cycle to cycle."""
+
+    amplitude_m: float
+    force_pp_n: float
+    ceq_ns_m: float
+
+
+def cycle_stats(x: Array, F: Array, frequency_hz: float) -> CycleStats:
+    """Amplitude (half peak-to-peak), peak-to-peak force and Ceq = E / (pi w X^2) of a cycle."""
+    amp = 0.5 * float(np.max(x) - np.min(x))
+    fpp = float(np.max(F) - np.min(F))
+    # energy dissipated: the area of the force-displacement loop (closed over the cycle)
+    xc = np.append(x, x[0])
+    fc = np.append(F, F[0])
+    energy = abs(float(np.sum(0.5 * (fc[1:] + fc[:-1]) * np.diff(xc))))
+    w = 2.0 * math.pi * frequency_hz
+    ceq = energy / (math.pi * w * amp * amp) if amp > 0 else 0.0
+    return CycleStats(amp, fpp, ceq)
+
+
+def _rel(a: float, b: float) -> float:
+    scale = max(abs(a), abs(b))
+    return abs(a - b) / scale if scale > 0 else 0.0
+
+
+# ----------------------------------------------------------------------------- summary
+
+
+@dataclass
+class RunSummary:
+    """What a run did (the engine's return value; the log has the details)."""
+
+    outcome: Outcome = "completed"
+    reason: str = ""
+    planned: int = 0
+    completed: list[str] = field(default_factory=list)
+    incomplete: list[str] = field(default_factory=list)
+    cycles: int = 0
+    fits: int = 0
+    fit_failures: int = 0
+    fit_latencies_s: list[float] = field(default_factory=list)
+    fit_compute_s: list[float] = field(default_factory=list)
+    fit_periods_s: list[float] = field(default_factory=list)
+    samples: int = 0
+    lost_frames: int = 0
+    crc_errors: int = 0
+    events: list[EventRecord] = field(default_factory=list)
+    safe_state_confirmed: bool = True
+    safe_state_errors: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def latency_percentile(self, q: float) -> float:
+        """The ``q``-th percentile (0..100) of the fit latency [s] (nan with no fits)."""
+        if not self.fit_latencies_s:
+            return math.nan
+        return float(np.percentile(self.fit_latencies_s, q))
+
+    @property
+    def trips(self) -> list[EventRecord]:
+        """The events that stopped a test (trip, fault, interrupt, error)."""
+        return [e for e in self.events if e.kind in _STOP_KINDS]
+
+
+_STOP_KINDS = ("trip", "fault", "interrupt", "error")
+
+
+class _Stop(Exception):
+    """Internal: stop the test now (a trip, a fault, Ctrl-C, a failed log)."""
+
+    def __init__(self, kind: str, message: str, data: dict[str, Any] | None = None,
+                 fatal: bool = False) -> None:
+        self.kind = kind
+        self.message = message
+        self.data = data or {}
+        self.fatal = fatal
+        super().__init__(message)
+
+
+# ----------------------------------------------------------------------------- the engine
+
+
+_Phase = Literal["idle", "settle", "record"]
+
+
+class Engine:
+    """Runs a plan on an actuator, a DAQ and a coil supply (see the module docstring).
+
+    The engine does not open or close transports; it leaves the hardware safe and closes the
+    ``sink`` when :meth:`run` returns or raises.
+    """
+
+    def __init__(
+        self,
+        actuator: Actuator,
+        daq: Daq,
+        supply: CoilSupply,
+        limits: Limits,
+        sink: Sink,
+        options: EngineOptions | None = None,
+        *,
+        pacer: Pacer | None = None,
+        operator: Operator | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        perf_clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.actuator = actuator
+        self.daq = daq
+        self.supply = supply
+        self.limits = limits
+        self.sink = sink
+        self.options = options or EngineOptions()
+        self.pacer = pacer
+        self.operator = operator
+        self._clock = clock
+        self._wall = wall_clock
+        self._perf = perf_clock
+        self.summary = RunSummary()
+        self._fitter: ThreadFitter | ProcessFitter | None = None
+        # acquisition state
+        self._streaming = False
+        self._rate = 0
+        self._normal_rate = 0
+        self._t_daq = 0.0
+        self._enabled = False
+        self._spec: TestSpec | None = None
+        self._current_a = 0.0
+        self._phase: _Phase = "idle"
+        self._splitter: CycleSplitter | None = None
+        self._freq = 1.0
+        self._amp = 0.0
+        self._motion_on = False
+        self._settle_min = 0
+        self._settle_seen = 0
+        self._settle_tol = 0.02
+        self._prev_stats: CycleStats | None = None
+        self._steady = False
+        self._recorded = 0
+        self._t_last_cycle = 0.0
+        self._test_lost = 0
+        self._recent: deque[tuple[Array, Array]] = deque()
+        self._last_beat = 0.0
+        self._last_supply_check = 0.0
+        self._in_supply = False
+        self._stop_requested = False
+        self._in_safe_state = False
+        self._sigint_pending = False
+        self._late_fits = 0
+
+    # ------------------------------------------------------------------ running
+
+    def run(self, steps: Iterable[Step]) -> RunSummary:
+        """Carry out the steps; returns what happened (also in :attr:`summary`).
+
+        Device faults, trips and Ctrl-C end in the summary's ``outcome``; an unexpected error
+        (a bug) is re-raised after the safe state.
+        """
+        t0 = self._clock()
+        it = iter(steps)
+        pending: deque[Step] = deque()
+        test_steps: list[Step] = []
+        s = self.summary
+        begun: set[str] = set()
+        error: BaseException | None = None
+        try:
+            with self._sigint_guard(), blas_threads(1):
+                self._fitter = self._make_fitter()
+                while True:
+                    step = pending.popleft() if pending else next(it, None)
+                    if step is None:
+                        break
+                    if isinstance(step, BeginTest):
+                        test_steps = [step]
+                        begun.add(step.spec.test_id)
+                        s.planned = len(begun)
+                    elif test_steps and not isinstance(test_steps[-1], EndTest):
+                        test_steps.append(step)
+                    try:
+                        self._check_stop()
+                        self._do(step)
+                    except (_Stop, KeyboardInterrupt, DeviceError, RigError) as exc:
+                        stop = self._as_stop(exc)
+                        in_test = self._spec is not None
+                        event = self._abort(stop)
+                        if (stop.kind == "interrupt" or stop.fatal
+                                or self.options.on_trip == "stop" or self.operator is None):
+                            s.outcome = "interrupted" if stop.kind == "interrupt" else (
+                                "failed" if stop.fatal else "stopped")
+                            s.reason = stop.message
+                            break
+                        decision = self.operator(event)
+                        self._emit_event("operator", f"operator chose to {decision} after: "
+                                         f"{stop.message}", {"decision": decision},
+                                         test_id=None)
+                        if decision == "stop":
+                            s.outcome = "stopped"
+                            s.reason = stop.message
+                            break
+                        rest: list[Step] = []
+                        if in_test:
+                            rest = list(test_steps)
+                            while not isinstance(rest[-1], EndTest):
+                                nxt = next(it, None)
+                                if nxt is None:
+                                    break
+                                rest.append(nxt)
+                        pending.clear()
+                        pending.append(Initialize())
+                        if decision == "retry":
+                            pending.extend(rest)
+        except KeyboardInterrupt as exc:  # raised outside a step (e.g. a second Ctrl-C)
+            self._abort(self._as_stop(exc))
+            s.outcome = "interrupted"
+            s.reason = "interrupted (Ctrl-C)"
+        except BaseException as exc:
+            error = exc
+            with contextlib.suppress(Exception):
+                self._abort(_Stop("error", f"unexpected error: {type(exc).__name__}: {exc}",
+                                  fatal=True))
+            s.outcome = "failed"
+            s.reason = f"{type(exc).__name__}: {exc}"
+        finally:
+            self._finally()
+            s.wall_s = self._clock() - t0
+        if error is not None:
+            raise error
+        return s
+
+    def _finally(self) -> None:
+        """Every exit path: safe state, fitter stopped, sink closed."""
+        ok, errors = self._safe_state_all()
+        if not ok:
+            self.summary.safe_state_confirmed = False
+            self.summary.safe_state_errors.extend(errors)
+        if self._fitter is not None:
+            with contextlib.suppress(Exception):
+                self._fitter.close()
+            self._fitter = None
+        try:
+            self.sink.close()
+        except Exception as err:  # the log failed; the summary says so
+            if self.summary.outcome == "completed":
+                self.summary.outcome = "failed"
+            self.summary.reason = (self.summary.reason + "; " if self.summary.reason else "") + \
+                f"closing the log failed: {err}"
+
+    def _make_fitter(self) -> ThreadFitter | ProcessFitter:
+        if self.options.fitter == "process":
+            return ProcessFitter(self.options.fit_models, self._perf)
+        return ThreadFitter(self.options.fit_models, self._perf)
+
+    @contextlib.contextmanager
+    def _sigint_guard(self) -> Iterator[None]:
+        if not self.options.handle_sigint or threading.current_thread() is not \
+                threading.main_thread():
+            yield
+            return
+
+        def handler(signum: int, frame: Any) -> None:
+            if self._in_safe_state:
+                self._sigint_pending = True
+                return
+            if self._stop_requested:
+                raise KeyboardInterrupt
+            self._stop_requested = True
+
+        old = signal.signal(signal.SIGINT, handler)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+    def _check_stop(self) -> None:
+        if self._stop_requested:
+            raise _Stop("interrupt", "interrupted (Ctrl-C)")
+
+    def _as_stop(self, exc: BaseException) -> _Stop:
+        if isinstance(exc, _Stop):
+            return exc
+        if isinstance(exc, KeyboardInterrupt):
+            return _Stop("interrupt", "interrupted (Ctrl-C)")
+        if isinstance(exc, DeviceFault):
+            return _Stop("fault", f"{exc.device} fault: {exc.problem}",
+                         {"device": exc.device, "code": exc.code})
+        if isinstance(exc, DeviceError):
+            return _Stop("fault", f"{exc.device}: {exc.problem}",
+                         {"device": exc.device, "error": type(exc).__name__})
+        return _Stop("fault", str(exc), {"error": type(exc).__name__}, fatal=True)
+
+    # ------------------------------------------------------------------ stopping
+
+    def _abort(self, stop: _Stop) -> EventRecord:
+        """Safe state first, then the event, then the test ends incomplete."""
+        self._phase = "idle"
+        self._splitter = None
+        self._motion_on = False
+        ok, errors = self._safe_state_all()
+        test_id = self._spec.test_id if self._spec is not None else None
+        data = dict(stop.data)
+        event = EventRecord(self._wall(), stop.kind, stop.message, test_id, data)
+        self.summary.events.append(event)
+        self._publish_quietly("on_event", event)
+        msg = "safe state confirmed: actuator stopped and disabled, coil at 0 A and off, " \
+              "DAQ stopped" if ok else "safe state NOT confirmed: " + "; ".join(errors)
+        ev2 = EventRecord(self._wall(), "safe_state", msg, test_id,
+                          {"confirmed": ok, "errors": errors})
+        self.summary.events.append(ev2)
+        self._publish_quietly("on_event", ev2)
+        if not ok:
+            self.summary.safe_state_confirmed = False
+            self.summary.safe_state_errors.extend(errors)
+        if self._spec is not None:
+            self._publish_fits(final=True)
+            self._publish_quietly("on_test_end", self._spec.test_id, False)
+            self.summary.incomplete.append(self._spec.test_id)
+            self._spec = None
+        return event
+
+    def _safe_state_all(self) -> tuple[bool, list[str]]:
+        """Every device's safe state (each one tried, whatever the others do); SIGINT held."""
+        if self.pacer is not None:
+            self.pacer.pump = None
+        self._streaming = False
+        self._enabled = False
+        self._in_safe_state = True
+        errors: list[str] = []
+        try:
+            for dev in (self.actuator, self.supply, self.daq):
+                try:
+                    dev.safe_state()
+                except DeviceError as err:
+                    errors.append(str(err))
+                except Exception as err:  # a driver bug must not skip the other devices
+                    errors.append(f"{getattr(dev, 'name', dev)}: {type(err).__name__}: {err}")
+        finally:
+            self._in_safe_state = False
+        if self._sigint_pending:
+            self._sigint_pending = False
+            self._stop_requested = True
+        return not errors, errors
+
+    # ------------------------------------------------------------------ publishing
+
+    def _publish(self, method: str, *args: Any) -> None:
+        try:
+            getattr(self.sink, method)(*args)
+        except KeyboardInterrupt:
+            raise
+        except Exception as err:
+            raise _Stop("fault", f"log/sink failure: {type(err).__name__}: {err}",
+                        {"error": type(err).__name__}, fatal=True) from err
+
+    def _publish_quietly(self, method: str, *args: Any) -> None:
+        with contextlib.suppress(Exception):
+            getattr(self.sink, method)(*args)
+
+    def _emit_event(self, kind: str, message: str, data: dict[str, Any] | None = None,
+                    test_id: str | None = "") -> None:
+        tid = (self._spec.test_id if self._spec is not None else None) if test_id == "" \
+            else test_id
+        ev = EventRecord(self._wall(), kind, message, tid, dict(data or {}))
+        self.summary.events.append(ev)
+        self._publish("on_event", ev)
+
+    # ------------------------------------------------------------------ steps
+
+    def _do(self, step: Step) -> None:
+        if isinstance(step, Initialize):
+            self._initialize()
+        elif isinstance(step, BeginTest):
+            self._begin(step.spec)
+        elif isinstance(step, SetCurrent):
+            self._set_current(step.current_a)
+        elif isinstance(step, StartMotion):
+            self._start_motion(step.amplitude_m, step.frequency_hz)
+        elif isinstance(step, Settle):
+            self._settle(step)
+        elif isinstance(step, Record):
+            self._record(step)
+        elif isinstance(step, StopMotion):
+            self._stop_motion()
+        elif isinstance(step, EndTest):
+            self._end(step.test_id)
+        elif isinstance(step, Pause):
+            self._pause(step)
+        elif isinstance(step, Finish):
+            self._finish()
+        else:
+            raise TypeError(f"unknown step {step!r}")
+
+    def _initialize(self) -> None:
+        ok, errors = self._safe_state_all()
+        if not ok:
+            raise _Stop("fault", "cannot reach a safe state before starting: "
+                        + "; ".join(errors), {"errors": errors}, fatal=True)
+        st = self.actuator.initialize()
+        if st.fault:
+            self._emit_event("fault_reset", f"clearing a latched drive fault {st.fault_code} "
+                             f"({st.fault_text}) before starting; the drive is disabled",
+                             {"code": st.fault_code}, test_id=None)
+            self.actuator.reset_fault()
+            self.actuator.heartbeat()
+            self.actuator.check()
+        self.supply.initialize()
+        self.supply.set_output(True)
+        self._current_a = 0.0
+        self.daq.initialize()
+        self._normal_rate = self._rate = int(self.daq.sample_rate_hz)
+        self.actuator.enable()
+        self._enabled = True
+        self._last_beat = self._last_supply_check = self._clock()
+        self._start_stream()
+
+    def _start_stream(self) -> None:
+        self.daq.start()
+        self._streaming = True
+        self._t_daq = 0.0
+        self._recent.clear()
+        if self.pacer is not None:
+            self.pacer.pump = self._pump_for
+
+    def _stop_stream(self) -> None:
+        if self.pacer is not None:
+            self.pacer.pump = None
+        self._streaming = False
+        self.daq.stop()
+
+    def _begin(self, spec: TestSpec) -> None:
+        self._spec = spec
+        self._test_lost = 0
+        self._recorded = 0
+        self._publish("on_test_start", spec)
+
+    def _set_current(self, current_a: float) -> None:
+        self.limits.check_current(current_a)
+        self._in_supply = True
+        try:
+            self.supply.set_current(current_a)
+        finally:
+            self._in_supply = False
+        self._current_a = current_a
+
+    def _start_motion(self, amplitude_m: float, frequency_hz: float) -> None:
+        self.limits.check_sine(amplitude_m, frequency_hz)
+        mid = float(np.mean(self._recent[-1][1])) if self._recent else 0.0
+        self.actuator.set_sine(amplitude_m, frequency_hz)
+        self.actuator.start()
+        self._freq, self._amp = frequency_hz, amplitude_m
+        self._motion_on = True
+        self._splitter = CycleSplitter(frequency_hz, float(self._rate), midline_m=mid,
+                                       min_amplitude_m=0.5 * amplitude_m)
+        self._t_last_cycle = self._t_daq
+
+    def _settle(self, step: Settle) -> None:
+        self._settle_min = step.min_cycles
+        self._settle_seen = 0
+        self._prev_stats = None
+        self._steady = step.min_cycles == 0
+        self._settle_tol = step.tolerance
+        self._phase = "settle"
+        try:
+            while not self._steady:
+                if self._settle_seen >= step.max_cycles:
+                    self._emit_event(
+                        "settle_timeout",
+                        f"not steady within {100 * step.tolerance:g} % after "
+                        f"{self._settle_seen} cycles; recording anyway",
+                        {"cycles": self._settle_seen})
+                    break
+                self._pump()
+                self._check_motion_alive()
+        finally:
+            self._phase = "idle"
+        if self._steady and step.min_cycles:
+            self._emit_event("steady", f"steady after {self._settle_seen} cycles",
+                             {"cycles": self._settle_seen})
+
+    def _record(self, step: Record) -> None:
+        self._recorded = 0
+        self._phase = "record"
+        t_start = self._t_daq
+        self._t_last_cycle = t_start
+        try:
+            if step.step_to_a is not None:
+                self._set_current(step.step_to_a)
+            if step.cycles is not None:
+                while self._recorded < step.cycles:
+                    self._pump()
+                    self._check_motion_alive()
+            else:
+                assert step.duration_s is not None
+                while self._t_daq - t_start < step.duration_s:
+                    self._pump(self._frames_for(t_start + step.duration_s - self._t_daq))
+                    self._check_motion_alive()
+        finally:
+            self._phase = "idle"
+
+    def _check_motion_alive(self) -> None:
+        limit = self.options.record_timeout_cycles / self._freq + 0.5
+        if self._t_daq - self._t_last_cycle > limit:
+            raise _Stop("trip", f"motion: no whole {self._freq:g} Hz cycle of at least half "
+                        f"the amplitude for {self._t_daq - self._t_last_cycle:.2f} s",
+                        {"limit": "motion"})
+
+    def _stop_motion(self) -> None:
+        self.actuator.stop()
+        self._motion_on = False
+        self._splitter = None
+        period = 1.0 / self._freq
+        deadline = self._t_daq + self.options.stop_timeout_cycles * period + 0.5
+        t_stop = self._t_daq
+        while True:
+            self._pump()
+            if self._t_daq - t_stop >= period and self._still(period):
+                return
+            if self._t_daq > deadline:
+                raise _Stop("trip", f"motion: the rod has not come to rest "
+                            f"{self._t_daq - t_stop:.2f} s after the stop command",
+                            {"limit": "motion"})
+
+    def _still(self, window_s: float) -> bool:
+        """Whether displacement over the last ``window_s`` moved less than 2 % of 2X."""
+        if not self._recent:
+            return False
+        t_end = float(self._recent[-1][0][-1])
+        xs = [x[t >= t_end - window_s] for t, x in self._recent if t[-1] >= t_end - window_s]
+        x = np.concatenate(xs) if xs else np.zeros(0)
+        if len(x) < 2:
+            return False
+        return float(np.max(x) - np.min(x)) < 0.02 * 2.0 * max(self._amp, 1e-4)
+
+    def _end(self, test_id: str) -> None:
+        assert self._fitter is not None
+        deadline = self._clock() + self.options.fit_timeout_s
+        while self._fitter.outstanding(test_id) > 0:
+            if self._clock() > deadline:
+                missing = self._fitter.outstanding(test_id)
+                self._emit_event("fit_timeout", f"{missing} fits of {test_id} not ready after "
+                                 f"{self.options.fit_timeout_s:g} s; the test ends without them",
+                                 {"missing": missing})
+                break
+            self._pump(self._frames_for(0.01))
+        self._publish_fits(final=True)
+        self._publish("on_test_end", test_id, True)
+        self.summary.completed.append(test_id)
+        self._spec = None
+
+    def _pause(self, step: Pause) -> None:
+        self._emit_event("pause", f"{step.reason} pause {step.seconds:g} s",
+                         {"seconds": step.seconds, "reason": step.reason})
+        restart = self.options.monitor_rate_hz != self._rate
+        if restart:
+            self._stop_stream()
+            self.daq.configure(self.options.monitor_rate_hz)
+            self._rate = self.options.monitor_rate_hz
+            self._start_stream()
+        t0 = self._t_daq
+        while self._t_daq - t0 < step.seconds:
+            self._pump(self._frames_for(t0 + step.seconds - self._t_daq))
+        if restart:
+            self._stop_stream()
+            self.daq.configure(self._normal_rate)
+            self._rate = self._normal_rate
+            self._start_stream()
+
+    def _finish(self) -> None:
+        self._set_current(0.0)
+        self.supply.set_output(False)
+        self.actuator.stop()
+        self.actuator.disable()
+        self._enabled = False
+        self._stop_stream()
+
+    # ------------------------------------------------------------------ acquisition
+
+    def _frames_for(self, seconds: float) -> int:
+        return max(1, math.ceil(seconds * self._rate - 1e-9))
+
+    def _pump_for(self, seconds: float) -> None:
+        """Read the DAQ for ``seconds`` of its own time (the pacer's sleep)."""
+        t_end = self._t_daq + seconds
+        while self._t_daq < t_end - 0.5 / self._rate:
+            self._pump(self._frames_for(t_end - self._t_daq))
+
+    def _pump(self, max_frames: int | None = None) -> SampleBlock:
+        """Read one block: publish it, check the interlocks, cut cycles, run periodic checks."""
+        self._check_stop()
+        if not self._streaming:
+            raise _Stop("fault", "DAQ is not streaming", fatal=True)
+        try:
+            block = self.daq.read_block(max_frames=max_frames,
+                                        timeout_s=self.options.daq_timeout_s)
+        except DeviceTimeout as err:
+            raise _Stop("fault", f"DAQ: {err.problem}",
+                        {"device": err.device, "error": "DeviceTimeout"}) from err
+        except LinkError as err:
+            raise _Stop("fault", f"DAQ link lost: {err.problem}",
+                        {"device": err.device, "error": "LinkError"}) from err
+        n = len(block)
+        self._t_daq = float(block.t[-1]) + 1.0 / self._rate
+        s = self.summary
+        s.samples += n
+        s.lost_frames += block.lost_frames
+        s.crc_errors += block.crc_errors
+        self._recent.append((block.t, block.x_m))
+        while len(self._recent) > 1 and self._recent[1][0][-1] < block.t[-1] - 2.0 / self._freq:
+            self._recent.popleft()
+        self._publish("on_block", block)
+        self._interlocks(block)
+        if self._splitter is not None:
+            for cyc in self._splitter.push(block.t, block.x_m, block.F_N, block.I_A, block.T_C):
+                self._on_cycle(cyc)
+        self._periodic()
+        return block
+
+    def _interlocks(self, b: SampleBlock) -> None:
+        lim = self.limits
+        f = float(np.max(np.abs(b.F_N)))
+        if not f <= lim.max_force_N:
+            raise _Stop("trip", f"force: |F| = {f:.0f} N exceeds limits.max_force_N = "
+                        f"{lim.max_force_N:g} N", {"limit": "force", "value": f,
+                                                   "threshold": lim.max_force_N})
+        x = float(np.max(np.abs(b.x_m)))
+        if not x <= lim.max_stroke_mm * 1e-3:
+            raise _Stop("trip", f"stroke: |x| = {x * 1e3:.2f} mm exceeds limits.max_stroke_mm = "
+                        f"{lim.max_stroke_mm:g} mm", {"limit": "stroke", "value": x,
+                                                      "threshold": lim.max_stroke_mm * 1e-3})
+        if b.I_A is not None:
+            i = float(np.max(np.abs(b.I_A)))
+            if not i <= lim.max_current_A:
+                raise _Stop("trip", f"current: |I| = {i:.3f} A exceeds limits.max_current_A = "
+                            f"{lim.max_current_A:g} A", {"limit": "current", "value": i,
+                                                         "threshold": lim.max_current_A})
+        if b.T_C is not None:
+            temp = float(np.max(b.T_C))
+            if not temp <= lim.max_temperature_C:
+                raise _Stop("trip", f"temperature: T = {temp:.1f} °C exceeds "
+                            f"limits.max_temperature_C = {lim.max_temperature_C:g} °C",
+                            {"limit": "temperature", "value": temp,
+                             "threshold": lim.max_temperature_C})
+        if b.lost_frames:
+            self._test_lost += b.lost_frames
+            if self._test_lost > self.options.max_lost_frames:
+                raise _Stop("trip", f"lost frames: {self._test_lost} DAQ frames lost, more "
+                            f"than max_lost_frames = {self.options.max_lost_frames}",
+                            {"limit": "lost_frames", "value": self._test_lost,
+                             "threshold": self.options.max_lost_frames})
+
+    def _periodic(self) -> None:
+        now = self._clock()
+        if self._enabled and now - self._last_beat >= self.actuator.heartbeat_period_s:
+            gap = now - self._last_beat
+            try:
+                self.actuator.heartbeat()
+            except DeviceError as err:
+                raise _Stop("fault", f"heartbeat: {err}", {"limit": "heartbeat",
+                                                           "device": err.device}) from err
+            self._last_beat = now
+            wd = self.options.heartbeat_timeout_s
+            if wd is not None and gap > wd:
+                raise _Stop("trip", f"heartbeat: {gap:.2f} s since the last heartbeat, longer "
+                            f"than the drive's watchdog timeout {wd:g} s",
+                            {"limit": "heartbeat", "value": gap, "threshold": wd})
+            try:
+                st = self.actuator.check()
+            except DeviceFault as err:
+                raise _Stop("fault", f"{err.device} fault: {err.problem}",
+                            {"device": err.device, "code": err.code}) from err
+            if st.at_limit:
+                raise _Stop("trip", "stroke: the drive reports its travel limit",
+                            {"limit": "stroke", "device": self.actuator.name})
+        if (not self._in_supply
+                and now - self._last_supply_check >= self.options.supply_check_period_s):
+            self._last_supply_check = now
+            try:
+                self.supply.check_errors()
+            except DeviceFault as err:
+                raise _Stop("fault", f"{err.device} fault: {err.problem}",
+                            {"device": err.device, "code": err.code}) from err
+        self._publish_fits()
+
+    def _publish_fits(self, final: bool = False) -> None:
+        if self._fitter is None:
+            return
+        for out in self._fitter.poll():
+            if self._spec is None or out.job.test_id != self._spec.test_id:
+                self._late_fits += 1  # its test has ended; never published after on_test_end
+                continue
+            if out.record is None:
+                self.summary.fit_failures += 1
+                self._emit_event("fit_failed", f"fit of cycle {out.job.index} failed: "
+                                 f"{out.error}", {"cycle_index": out.job.index})
+                continue
+            self.summary.fits += 1
+            self.summary.fit_latencies_s.append(out.record.latency_s)
+            self.summary.fit_compute_s.append(out.compute_s)
+            self.summary.fit_periods_s.append(1.0 / out.job.frequency_hz)
+            self._publish("on_fit", out.record)
+
+    def _on_cycle(self, cyc: dict[str, Array]) -> None:
+        t, x, F = cyc["t"], cyc["x"], cyc["F"]
+        self._t_last_cycle = float(t[-1])
+        if self._phase == "settle":
+            stats = cycle_stats(x, F, self._freq)
+            self._settle_seen += 1
+            prev = self._prev_stats
+            self._prev_stats = stats
+            if prev is not None and self._settle_seen >= self._settle_min:
+                tol = self._settle_tol
+                if (_rel(stats.amplitude_m, prev.amplitude_m) < tol
+                        and _rel(stats.force_pp_n, prev.force_pp_n) < tol
+                        and _rel(stats.ceq_ns_m, prev.ceq_ns_m) < tol):
+                    self._steady = True
+            return
+        if self._phase != "record" or self._spec is None:
+            return
+        spec = self._spec
+        ready = self._perf()
+        kin = fourier_kinematics(t, x, self._freq)
+        i_arr = cyc["I"] if not np.all(np.isnan(cyc["I"])) else None
+        t_arr = cyc["T"] if not np.all(np.isnan(cyc["T"])) else None
+        rec = CycleRecord(spec.test_id, self._recorded, t, x, kin.v, kin.a, F, self._freq,
+                          self._current_a, i_arr, t_arr)
+        self._publish("on_cycle", rec)
+        self.summary.cycles += 1
+        k = max(1, round(len(t) / self.options.fit_points_per_cycle))
+        assert self._fitter is not None
+        self._fitter.submit(FitJob(spec.test_id, self._recorded, t[::k].copy(), x[::k].copy(),
+                                   F[::k].copy(), self._freq, ready))
+        self._recorded += 1
+
+
+# ----------------------------------------------------------------------------- convenience
+
+
+def run_campaign(
+    campaign: Campaign,
+    actuator: Actuator,
+    daq: Daq,
+    supply: CoilSupply,
+    limits: Limits,
+    sink: Sink,
+    *,
+    completed: Iterable[str] = (),
+    options: EngineOptions | None = None,
+    plan_options: PlanOptions | None = None,
+    force_estimate: ForceEstimate | None = None,
+    pacer: Pacer | None = None,
+    operator: Operator | None = None,
+) -> RunSummary:
+    """Check the campaign against the envelope, then run it, leaving out ``completed`` tests.
+
+    A campaign outside the envelope raises :class:`rig.errors.LimitError` before any device is
+    touched (the sink is closed first).
+    """
+    try:
+        check_envelope(campaign, limits, force_estimate, plan_options)
+    except BaseException:
+        sink.close()
+        raise
+    engine = Engine(actuator, daq, supply, limits, sink, options, pacer=pacer,
+                    operator=operator)
+    return engine.run(plan(campaign, skip=completed, options=plan_options))
