@@ -29,7 +29,7 @@ FRAME_0 = bytes.fromhex(
     "a55a" "00000000" "e8030000" "30f8ffff" "e0930400" "90d00300" "47b8"
 )
 
-PROPS = settings(max_examples=100, derandomize=True, deadline=None,
+PROPS = settings(max_examples=100, derandomize=True, deadline=None, database=None,
                  suppress_health_check=[HealthCheck.too_slow])
 
 
