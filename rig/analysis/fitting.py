@@ -142,13 +142,10 @@ def _stderr(J: Array, r: Array, names: Sequence[str]) -> dict[str, float] | None
     neff = effective_samples(r)
     if neff <= p + 1:
         return None
-    try:
-        w, V = np.linalg.eigh(J.T @ J)
-    except np.linalg.LinAlgError:
+    inv_diag, ok = kernels.spd_inverse_diagonal(np.ascontiguousarray(J.T @ J))
+    if not ok or not np.all(np.isfinite(inv_diag)):
         return None
-    if not np.all(np.isfinite(w)) or w[0] <= 1e-14 * w[-1]:
-        return None
-    d = (V * V) @ (1.0 / w) * float(r @ r) / (neff - p) * (n / neff)
+    d = inv_diag * float(r @ r) / (neff - p) * (n / neff)
     if np.any(d < 0):
         return None
     return {k: float(math.sqrt(x)) for k, x in zip(names, d, strict=True)}
@@ -242,6 +239,7 @@ def fit_bingham(data: FitData, offset: bool = True) -> FitResult:
 # ----------------------------------------------------------------------------- biviscous family
 
 
+_HBV_COARSE_SAMPLES = 300
 _VY_GRID = np.geomspace(0.004, 0.95, 40)
 _DV_GRID = np.linspace(0.0, 0.45, 19)
 _DV_ZERO = np.zeros(1)
@@ -297,27 +295,27 @@ def fit_hysteretic_biviscous(
     vys = vmax * _VY_GRID
     dvs = vmax * (_DV_GRID if hysteretic else _DV_ZERO)
     vc, sc, Fc = (np.ascontiguousarray(a, dtype=float) for a in (v, s, F))
-    cost, sol = kernels.hbv_profile(vc, sc, Fc, dvs, vys, offset)
+    sl = _decimate(len(v), _HBV_COARSE_SAMPLES)
+    cost, sol = kernels.hbv_profile(vc[sl].copy(), sc[sl].copy(), Fc[sl].copy(), dvs, vys, offset)
     nfev = cost.size
     if not np.isfinite(cost.min()):
         return _finish(name, data, _hbv_params(1.0, 0.0, float(vys[0]), 0.0), 0.0, False,
                        "no feasible biviscous fit (Cpr > Cpo >= 0)", None, (), nfev, t0)
     ij = np.unravel_index(int(np.argmin(cost)), cost.shape)
     i, j = int(ij[0]), int(ij[1])
-    best = (float(cost[i, j]), float(vys[j]), float(dvs[i]), sol[i, j])
-    # zoom: finer local grids around the best cell (the projected cost is exact on each)
+    # zoom on every sample: a finer local grid around the best coarse cell (the projected
+    # cost is exact on each cell)
     hv = (vys[min(j + 1, len(vys) - 1)] - vys[max(j - 1, 0)]) / 2.0
     hd = (dvs[1] - dvs[0]) if hysteretic else 0.0
-    for _ in range(3):
-        vys2 = np.linspace(max(best[1] - hv, 1e-9 * vmax), best[1] + hv, 9)
-        dvs2 = np.linspace(max(best[2] - hd, 0.0), best[2] + hd, 9) if hysteretic else _DV_ZERO
-        c2, s2 = kernels.hbv_profile(vc, sc, Fc, dvs2, vys2, offset)
-        nfev += c2.size
-        ij2 = np.unravel_index(int(np.argmin(c2)), c2.shape)
-        i2, j2 = int(ij2[0]), int(ij2[1])
-        if c2[i2, j2] < best[0]:
-            best = (float(c2[i2, j2]), float(vys2[j2]), float(dvs2[i2]), s2[i2, j2])
-        hv, hd = hv / 4.0, hd / 4.0
+    vys2 = np.linspace(max(vys[j] - hv, 1e-9 * vmax), vys[j] + hv, 9)
+    dvs2 = np.linspace(max(dvs[i] - hd, 0.0), dvs[i] + hd, 5) if hysteretic else _DV_ZERO
+    c2, s2 = kernels.hbv_profile(vc, sc, Fc, dvs2, vys2, offset)
+    nfev += c2.size
+    if not np.isfinite(c2.min()):
+        c2, s2, vys2, dvs2 = cost, sol, vys, dvs
+    ij2 = np.unravel_index(int(np.argmin(c2)), c2.shape)
+    i2, j2 = int(ij2[0]), int(ij2[1])
+    best = (float(c2[i2, j2]), float(vys2[j2]), float(dvs2[i2]), s2[i2, j2])
     cpr, cpo, f0 = (float(q) for q in best[3])
     p = _hbv_params(cpr, cpo, best[1], best[2])
     # polish on every sample: the model is piecewise linear, so Gauss-Newton with the samples
@@ -473,24 +471,26 @@ def fit_nvep(
     costs, _ = kernels.nvep_projected(x[sl].copy(), v[sl].copy(), Fa[sl].copy(), phis, offset)
     nfev = len(phis)
     order = np.argsort(costs)[:starts]
-    # the chosen starts, projected on every sample
-    _, th_full = kernels.nvep_projected(x, v, Fa, phis[order], offset)
-    nfev += len(order)
     lower = np.array([0.0, 0.0, 0.0, 0.0, math.log(1e-4 * vmax), math.log(1e-5 * vmax),
                       math.log(1e-5 * vmax)] + ([-np.inf] if offset else []))
     upper = np.array([np.inf] * 4 + [math.log(2.0 * vmax), math.log(vmax), math.log(vmax)]
                      + ([np.inf] if offset else []))
-    best: tuple[float, Array, bool] | None = None
+    # the best starts are run to convergence on the decimated cycle, the winner then on every
+    # sample (it starts next to the answer, so the full-resolution polish is short)
+    xd, vd, Fd = x[sl].copy(), v[sl].copy(), Fa[sl].copy()
+    _, th_d = kernels.nvep_projected(xd, vd, Fd, phis[order], offset)
+    best: tuple[float, Array] | None = None
     for k in range(len(order)):
         phi = phis[order[k]]
-        th = th_full[k]
+        th = th_d[k]
         q0 = np.concatenate([th[:4], np.log(phi), th[4:5] if offset else np.zeros(0)])
-        q, cost, nf, conv = kernels.nvep_lm(x, v, Fa, q0, lower, upper, offset, 100, 1e-9)
+        q, cost, nf, _ = kernels.nvep_lm(xd, vd, Fd, q0, lower, upper, offset, 100, 1e-9)
         nfev += nf
         if best is None or cost < best[0]:
-            best = (cost, q, conv)
+            best = (cost, q)
     assert best is not None
-    _, q, conv = best
+    q, _, nf, conv = kernels.nvep_lm(x, v, Fa, best[1], lower, upper, offset, 100, 1e-9)
+    nfev += nf
     _, J = _nvep_resid_jac(m, F, q, offset)
     params = {"Kve": float(q[0]), "Cve": float(q[1]), "Cvi": float(q[2]), "Fc": float(q[3]),
               "vy": math.exp(q[4]), "eps_y": math.exp(q[5]), "eps_c": math.exp(q[6])}

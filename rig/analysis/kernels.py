@@ -58,6 +58,22 @@ def spd_solve(A: Array, b: Array) -> tuple[Array, bool]:  # pragma: no cover - c
 
 
 @njit(cache=True)
+def spd_inverse_diagonal(A: Array) -> tuple[Array, bool]:  # pragma: no cover - compiled
+    """Diagonal of the inverse of a small symmetric positive definite matrix (Cholesky)."""
+    n = A.shape[0]
+    out = np.empty(n)
+    e = np.zeros(n)
+    for k in range(n):
+        e[:] = 0.0
+        e[k] = 1.0
+        x, ok = spd_solve(A, e)
+        if not ok:
+            return out, False
+        out[k] = x[k]
+    return out, True
+
+
+@njit(cache=True)
 def hbv_profile(
     v: Array, s: Array, F: Array, dvs: Array, vys: Array, offset: bool
 ) -> tuple[Array, Array]:  # pragma: no cover - compiled
@@ -289,6 +305,8 @@ def hbv_polish(
             if pre_n[i] != pre[i] or sig_n[i] != sig[i]:
                 same = False
                 break
+        if cost - cn < 1e-9 * cost:
+            same = True  # converged in cost: a few samples trading branches
         q = qn
         cost = cn
         pre[:] = pre_n
