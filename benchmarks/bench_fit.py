@@ -64,7 +64,8 @@ def campaign(n_tests: int) -> list[tuple[str, FitData]]:
             m = Motion(t, X0 * np.sin(w * t), X0 * w * np.cos(w * t), -X0 * w * w * np.sin(w * t))
             F = nvep(m, damper_params(cur, f))
             F = F + 30.0 + rng.normal(0.0, 0.01 * np.max(np.abs(F)), len(F))
-            out.append((f"I{cur:.1f}A f{f:.2f}Hz #{len(FREQS) * i + j}", FitData.build(m, F, f, X0)))
+            label = f"I{cur:.1f}A f{f:.2f}Hz #{len(FREQS) * i + j}"
+            out.append((label, FitData.build(m, F, f, X0)))
     return out
 
 
