@@ -814,19 +814,31 @@ class Engine:
         self._in_safe_state = True
         errors: list[str] = []
         try:
+            failed: list[Actuator | CoilSupply | Daq] = []
             for dev in (self.actuator, self.supply, self.daq):
-                try:
-                    dev.safe_state()
-                except DeviceError as err:
-                    errors.append(str(err))
-                except Exception as err:  # a driver bug must not skip the other devices
-                    errors.append(f"{getattr(dev, 'name', dev)}: {type(err).__name__}: {err}")
+                if not self._try_safe(dev, None):
+                    failed.append(dev)
+            for dev in failed:  # once more: a link that dropped may be back
+                self._try_safe(dev, errors)
         finally:
             self._in_safe_state = False
         if self._sigint_pending:
             self._sigint_pending = False
             self._stop_requested = True
         return not errors, errors
+
+    @staticmethod
+    def _try_safe(dev: Actuator | CoilSupply | Daq, errors: list[str] | None) -> bool:
+        try:
+            dev.safe_state()
+            return True
+        except DeviceError as err:
+            if errors is not None:
+                errors.append(str(err))
+        except Exception as err:  # a driver bug must not skip the other devices
+            if errors is not None:
+                errors.append(f"{getattr(dev, 'name', dev)}: {type(err).__name__}: {err}")
+        return False
 
     # ------------------------------------------------------------------ publishing
 
