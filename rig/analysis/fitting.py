@@ -17,7 +17,6 @@ error (model against measured Ceq), standard errors where estimable, a success f
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -177,48 +176,16 @@ def _finish(
 # ----------------------------------------------------------------------------- linear solves
 
 
-def _lsq_nonneg(A: Array, F: Array, free: Sequence[bool]) -> tuple[Array, float]:
-    """Solve min ||A theta - F||^2 with theta_j >= 0 where not ``free``; exact for a few columns.
+def _lsq_nonneg(A: Array, F: Array, ncon: int) -> tuple[Array, float]:
+    """Solve min ||A theta - F||^2 with theta[:ncon] >= 0 (the rest free), exactly.
 
-    Solves the normal equations; if a constrained coefficient comes out negative, every subset
-    of constrained coefficients pinned at zero is tried and the best feasible one kept.
+    The normal equations are solved; if a constrained coefficient comes out negative, every
+    subset of constrained coefficients pinned at zero is tried (a handful of columns).
     """
-    G = A.T @ A
-    b = A.T @ F
-    ff = float(F @ F)
-    p = len(b)
-    con = [j for j in range(p) if not free[j]]
-
-    def solve(active: Sequence[int]) -> tuple[Array, float] | None:
-        keep = [j for j in range(p) if j not in active]
-        th = np.zeros(p)
-        if keep:
-            Gk = G[np.ix_(keep, keep)]
-            try:
-                th[keep] = np.linalg.solve(Gk, b[keep])
-            except np.linalg.LinAlgError:
-                th[keep] = np.linalg.lstsq(Gk, b[keep], rcond=None)[0]
-        return th, ff - 2.0 * float(th @ b) + float(th @ G @ th)
-
-    sol = solve(())
-    assert sol is not None
-    th, cost = sol
-    if all(th[j] >= 0 for j in con):
-        return th, max(cost, 0.0)
-    best: tuple[Array, float] | None = None
-    for k in range(1, len(con) + 1):
-        for active in itertools.combinations(con, k):
-            s = solve(active)
-            if s is None:
-                continue
-            t_, c_ = s
-            if all(t_[j] >= -1e-12 for j in con) and (best is None or c_ < best[1]):
-                best = (np.where(np.array([j in con for j in range(p)]), np.maximum(t_, 0), t_), c_)
-        if best is not None:
-            break
-    if best is None:  # pragma: no cover - all-zero is always feasible
-        return np.zeros(p), ff
-    return best[0], max(best[1], 0.0)
+    G = np.ascontiguousarray(A.T @ A)
+    b = np.ascontiguousarray(A.T @ F)
+    th, cost = kernels.nnls_small(G, b, float(F @ F), ncon)
+    return th, float(cost)
 
 
 # ----------------------------------------------------------------------------- Bingham
@@ -230,7 +197,7 @@ def fit_bingham(data: FitData, offset: bool = True) -> FitResult:
     v = data.motion.v
     cols = [np.sign(v), v] + ([np.ones_like(v)] if offset else [])
     A = np.column_stack(cols)
-    th, _ = _lsq_nonneg(A, data.F, [False, False, True][: A.shape[1]])
+    th, _ = _lsq_nonneg(A, data.F, 2)
     params = {"Fy": float(th[0]), "Cpo": float(th[1])}
     return _finish("bingham", data, params, float(th[2]) if offset else 0.0, True,
                    "exact linear least squares", A, ["Fy", "Cpo", "F0"][: A.shape[1]], 1, t0)
@@ -346,24 +313,6 @@ def fit_biviscous(data: FitData, offset: bool = True) -> FitResult:
 _NVEP_LIN = ("Kve", "Cve", "Cvi", "Fc")
 
 
-def _nvep_columns(m: Motion, vy: float, ey: float, ec: float, offset: bool) -> Array:
-    T = np.tanh((np.abs(m.v) - vy) / (4.0 * ey))
-    svi = 0.5 * (1.0 + T)
-    sve = 1.0 - svi
-    cols = [sve * m.x, sve * m.v, svi * m.v, np.tanh(m.v / (4.0 * ec))]
-    if offset:
-        cols.append(np.ones_like(m.v))
-    return np.column_stack(cols)
-
-
-def _nvep_projected(
-    m: Motion, F: Array, phi: tuple[float, float, float], offset: bool
-) -> tuple[float, Array]:
-    A = _nvep_columns(m, *phi, offset)
-    th, cost = _lsq_nonneg(A, F, [False] * 4 + ([True] if offset else []))
-    return cost, th
-
-
 def _nvep_resid_jac(
     m: Motion, F: Array, q: Array, offset: bool
 ) -> tuple[Array, Array]:
@@ -395,50 +344,6 @@ def _nvep_resid_jac(
     return F - Fhat, np.column_stack(cols)
 
 
-def _lm(
-    fun: Callable[[Array], tuple[Array, Array]], q0: Array, lower: Array, upper: Array,
-    max_iter: int = 60, tol: float = 1e-10, max_inner: int = 12,
-) -> tuple[Array, float, int, bool, Array]:
-    """Projected Levenberg-Marquardt for min ||r(q)||^2 within box bounds."""
-    q = np.clip(q0, lower, upper)
-    r, J = fun(q)
-    cost = float(r @ r)
-    lam = 1e-3
-    nfev = 1
-    converged = False
-    for _ in range(max_iter):
-        JtJ = J.T @ J
-        g = J.T @ r
-        dscale = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
-        improved = False
-        for _ in range(max_inner):
-            A = JtJ + lam * np.diag(dscale**2)
-            try:
-                step = np.linalg.solve(A, g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            qn = np.clip(q + step, lower, upper)
-            rn, Jn = fun(qn)
-            nfev += 1
-            cn = float(rn @ rn)
-            if cn < cost:
-                rel = (cost - cn) / max(cost, 1e-300)
-                q, r, J, cost = qn, rn, Jn, cn
-                lam = max(lam / 3.0, 1e-12)
-                improved = True
-                if rel < tol:
-                    converged = True
-                break
-            lam *= 4.0
-        if not improved:
-            converged = True  # no descent direction left within the bounds
-            break
-        if converged:
-            break
-    return q, cost, nfev, converged, J
-
-
 def nvep_initial(data: FitData, hbv: FitResult | None = None) -> dict[str, float]:
     """Data-driven first estimates via the hysteretic biviscous fit (paper eq 26 in spirit)."""
     hb = hbv if hbv is not None else fit_hysteretic_biviscous(data, offset=True)
@@ -463,12 +368,13 @@ def fit_nvep(
     x = np.ascontiguousarray(m.x, dtype=float)
     v = np.ascontiguousarray(m.v, dtype=float)
     Fa = np.ascontiguousarray(F, dtype=float)
-    sl = _decimate(len(F), 500)
+    sl = _decimate(len(F), 500)  # for the starts
+    sg = _decimate(len(F), 250)  # for the coarse multi-start grid
     vy0 = init["vy"]
     phis = np.array([(min(vy0 * fy, 0.95 * vmax), ey * vmax, ec * vmax)
                      for fy in (0.5, 1.0, 2.0) for ey in (0.01, 0.04, 0.15)
                      for ec in (0.003, 0.015, 0.06)])
-    costs, _ = kernels.nvep_projected(x[sl].copy(), v[sl].copy(), Fa[sl].copy(), phis, offset)
+    costs, _ = kernels.nvep_projected(x[sg].copy(), v[sg].copy(), Fa[sg].copy(), phis, offset)
     nfev = len(phis)
     order = np.argsort(costs)[:starts]
     lower = np.array([0.0, 0.0, 0.0, 0.0, math.log(1e-4 * vmax), math.log(1e-5 * vmax),

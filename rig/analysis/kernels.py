@@ -2,8 +2,7 @@
 
 The fits of the piecewise-linear models are dominated by many tiny operations (a sort per
 preyield shift, prefix sums, 3x3 solves), which interpreted numpy pays for in call overhead;
-these kernels do the same arithmetic in one compiled pass. See ``fitting._hbv_profile`` for the
-derivation of the sums.
+these kernels do the same arithmetic in one compiled pass.
 """
 
 from __future__ import annotations
@@ -320,7 +319,7 @@ def hbv_polish(
 
 
 @njit(cache=True)
-def _nnls_small(G: Array, b: Array, ff: float, ncon: int) -> tuple[Array, float]:
+def nnls_small(G: Array, b: Array, ff: float, ncon: int) -> tuple[Array, float]:
     """Minimise th'G th - 2 b'th + ff with th[:ncon] >= 0, enumerating the active sets."""
     p = b.shape[0]
     best = np.zeros(p)
@@ -398,7 +397,7 @@ def nvep_projected(
         for a in range(p):
             for c in range(a):
                 G[a, c] = G[c, a]
-        th, cst = _nnls_small(G, b, ff, 4)
+        th, cst = nnls_small(G, b, ff, 4)
         costs[k] = cst
         for a in range(p):
             thetas[k, a] = th[a]
@@ -484,6 +483,13 @@ def nvep_lm(
             if not ok:
                 lam *= 4.0
                 continue
+            # predicted decrease of the cost under the local linear model
+            pred = 0.0
+            for a in range(p):
+                pred += step[a] * g[a]
+            if pred < tol * cost:
+                converged = True
+                break
             qn = np.minimum(np.maximum(q + step, lower), upper)
             cn = _nvep_cost(x, v, F, qn, offset)
             nfev += 1
@@ -497,9 +503,7 @@ def nvep_lm(
                     converged = True
                 break
             lam *= 4.0
-        if not improved:
+        if converged or not improved:
             converged = True
-            break
-        if converged:
             break
     return q, cost, nfev, converged
