@@ -108,7 +108,9 @@ def baseline_start(model: str, d: FitData, hbv_base: dict[str, float] | None) ->
             "vy": max(hbv_base["v0"], 1e-4 * vmax), "eps_y": 0.01 * vmax, "eps_c": 0.01 * vmax}
 
 
-def baseline_fit(model: str, d: FitData, start: dict[str, float]) -> tuple[float, float, dict]:
+def baseline_fit(
+    model: str, d: FitData, start: dict[str, float]
+) -> tuple[float, float, float, dict]:
     names = FREE[model]
     q0 = np.array([start[k] for k in names] + [float(np.mean(d.F))])
     bounds = [(0.0, None)] * len(names) + [(None, None)]
@@ -118,13 +120,14 @@ def baseline_fit(model: str, d: FitData, start: dict[str, float]) -> tuple[float
     def cost(q: np.ndarray) -> float:
         return sse(model, d, full(model, names, q[:-1]), float(q[-1]))
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", (RuntimeWarning, OptimizeWarning))
         res = minimize(cost, q0, method="Nelder-Mead", bounds=bounds,
                        options={"maxiter": 400 * len(q0), "maxfev": 400 * len(q0),
                                 "xatol": 1e-8, "fatol": 1e-10})
-    return time.perf_counter() - t0, float(res.fun), full(model, names, res.x[:-1])
+    wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    return wall, cpu, float(res.fun), full(model, names, res.x[:-1])
 
 
 def best_of_random_starts(model: str, d: FitData, truth_scale: dict[str, float], n: int,
@@ -168,30 +171,34 @@ def main() -> None:
     fit_model("bouc_wen", data[0][1])
     models = ["bingham", "biviscous", "hysteretic_biviscous", "nvep", "bouc_wen"]
     stats: dict[str, dict[str, list[float]]] = {
-        m: {"t": [], "tb": [], "c": [], "cb": [], "conv": []} for m in models}
+        m: {"t": [], "tc": [], "tb": [], "tbc": [], "c": [], "cb": [], "conv": []}
+        for m in models}
     for k, (label, d) in enumerate(data):
         hbv = None
         base_hbv = None
         for m in models:
             if m == "bouc_wen" and k % max(1, len(data) // max(args.bouc_wen_tests, 1)) != 0:
                 continue
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             r = fit_model(m, d, True, hbv if m in ("nvep", "bouc_wen") else None)
-            dt = time.perf_counter() - t0
+            dt, dc = time.perf_counter() - t0, time.thread_time() - c0
+            s = stats[m]
             if m == "hysteretic_biviscous":
                 hbv = r
-                # the NVEP time below includes the hysteretic biviscous seed it needs
-            if m == "nvep" and hbv is not None:
-                dt += hbv.time_s
-            s = stats[m]
+                hbv_wall, hbv_cpu = dt, dc
+            if m == "nvep":
+                # NVEP is seeded by the hysteretic biviscous fit: count it in
+                dt, dc = dt + hbv_wall, dc + hbv_cpu
             s["t"].append(dt)
+            s["tc"].append(dc)
             s["c"].append(r.cost)
             if m != "bouc_wen":
                 start = baseline_start(m, d, base_hbv)
-                tb, cb, pb = baseline_fit(m, d, start)
+                tb, tbc, cb, pb = baseline_fit(m, d, start)
                 if m == "hysteretic_biviscous":
                     base_hbv = pb
                 s["tb"].append(tb)
+                s["tbc"].append(tbc)
                 s["cb"].append(cb)
             scale = {**r.params}
             if args.random_starts and (m != "bouc_wen"):
@@ -200,24 +207,28 @@ def main() -> None:
                 s["conv"].append(float(r.cost <= 1.01 * best))
         print(f"  {label}: done", flush=True)
     print()
-    hdr = (f"{'model':22s} {'rig median':>10s} {'rig p95':>9s} {'NM median':>10s} "
-           f"{'speed-up':>9s} {'cost rig/NM':>12s} {'rig<=NM':>8s} {'converged':>10s}")
-    print(f"{len(data)} tests, one cycle each at {FS:.0f} Hz (times per cycle)")
+    hdr = (f"{'model':21s} {'rig median':>10s} {'rig p95':>9s} {'(cpu)':>8s} {'NM median':>10s} "
+           f"{'(cpu)':>9s} {'speed-up':>8s} {'(cpu)':>6s} {'cost rig/NM':>11s} {'rig<=NM':>7s} "
+           f"{'converged':>9s}")
+    print(f"{len(data)} tests, one cycle each at {FS:.0f} Hz; times per cycle, wall clock, "
+          "with the thread's CPU time in brackets")
     print(hdr)
     for m in models:
         s = stats[m]
-        tm, tp = 1e3 * pct(s["t"], 50), 1e3 * pct(s["t"], 95)
+        tm, tp, tmc = 1e3 * pct(s["t"], 50), 1e3 * pct(s["t"], 95), 1e3 * pct(s["tc"], 50)
         if s["tb"]:
-            tbm = 1e3 * pct(s["tb"], 50)
-            ratio = f"{tbm / tm:8.0f}x"
+            tbm, tbc = 1e3 * pct(s["tb"], 50), 1e3 * pct(s["tbc"], 50)
+            ratio, ratio_c = f"{tbm / tm:7.0f}x", f"{tbc / tmc:5.0f}x"
             cr = np.array(s["c"]) / np.array(s["cb"])
-            crs = f"{np.median(cr):12.4f}"
-            le = f"{100 * np.mean(cr <= 1.0001):7.0f}%"
-            tbs = f"{tbm:8.1f}ms"
+            crs = f"{np.median(cr):11.4f}"
+            le = f"{100 * np.mean(cr <= 1.0001):6.0f}%"
+            tbs = f"{tbm:8.1f}ms {tbc:7.1f}ms"
         else:
-            ratio, crs, le, tbs = f"{'-':>9s}", f"{'-':>12s}", f"{'-':>8s}", f"{'-':>10s}"
-        conv = f"{100 * np.mean(s['conv']):9.0f}%" if s["conv"] else f"{'-':>10s}"
-        print(f"{m:22s} {tm:8.2f}ms {tp:7.2f}ms {tbs} {ratio} {crs} {le} {conv}")
+            ratio, ratio_c, crs, le = f"{'-':>8s}", f"{'-':>6s}", f"{'-':>11s}", f"{'-':>7s}"
+            tbs = f"{'-':>10s} {'-':>9s}"
+        conv = f"{100 * np.mean(s['conv']):8.0f}%" if s["conv"] else f"{'-':>9s}"
+        print(f"{m:21s} {tm:8.2f}ms {tp:7.2f}ms {tmc:6.2f}ms {tbs} {ratio} {ratio_c} {crs} "
+              f"{le} {conv}")
     print("\ntargets: hysteretic_biviscous <= 1 ms and nvep <= 20 ms median per cycle; >= 50x "
           "faster than the baseline at equal or lower cost; 100% convergence")
 
