@@ -8,7 +8,9 @@
 
 Without ``--rig`` the campaign runs on the simulated rig (the embedded default rig config, the
 device emulators of :mod:`sim.devices` on the physics plant of ``--sim``), through the same
-drivers as the dyno. The campaign is checked against the rig's safety envelope before anything
+drivers as the dyno; with ``--rig`` it runs on that rig, unless ``--sim`` is given too, which
+simulates that rig config (its register map, calibration and limits; the links are replaced
+by the emulators'). The campaign is checked against the rig's safety envelope before anything
 is opened; ``--dry-run`` stops there and prints the plan and its duration.
 
 The log defaults to ``runs/<campaign>-<YYYYmmdd-HHMMSS>.h5``; an existing log is never
@@ -59,7 +61,8 @@ def register(sub: Any) -> None:
                    help="the rig config (ports, register maps, calibration, limits); default: "
                         "the simulated rig")
     p.add_argument("--sim", type=Path, metavar="SIM.toml",
-                   help="sim config for the simulated rig (plant, device faults)")
+                   help="sim config of the simulated rig (plant, device faults); with --rig, "
+                        "simulate that rig config instead of opening its ports")
     p.add_argument("--log", type=Path, metavar="LOG.h5",
                    help="the campaign log to create (default runs/<campaign>-<time>.h5)")
     p.add_argument("--resume", type=Path, metavar="LOG.h5",
@@ -152,8 +155,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.log is not None and args.resume is not None:
         raise InputError("--log and --resume: give one (--resume continues an existing log)")
-    if args.rig is not None and (args.sim is not None or args.speed is not None):
-        raise InputError("--sim and --speed apply to the simulated rig only (no --rig)")
+    simulated = args.rig is None or args.sim is not None
+    if not simulated and args.speed is not None:
+        raise InputError("--speed applies to the simulated rig only (no --rig, or with --sim)")
     if args.campaign is None and args.resume is None:
         raise InputError("rig run: name a campaign file (or --resume LOG.h5)")
     if args.resume is not None:
@@ -176,12 +180,13 @@ def run(args: argparse.Namespace) -> int:
     if args.rig is not None:
         rig_config = load_rig_config(args.rig)
         rig_text = _read_text(args.rig, "rig config")
-        sim_config = None
     else:
-        from sim.config import SimConfig, load_sim_config
-
         rig_config = default_rig_config()
         rig_text = dump_rig_config(rig_config)
+    sim_config = None
+    if simulated:
+        from sim.config import SimConfig, load_sim_config
+
         sim_config = load_sim_config(args.sim) if args.sim is not None else SimConfig()
     force_estimate = _sim_force_estimate(sim_config) if sim_config is not None else None
 
@@ -236,7 +241,7 @@ def _dry_run(args: argparse.Namespace, campaign: Campaign, rig_config: RigConfig
         print(line)
     env = d.envelope
     lim = rig_config.limits
-    where = "the simulated rig" if args.rig is None else str(args.rig)
+    where = "the simulated rig" if args.rig is None or args.sim is not None else str(args.rig)
     force = (f"estimated peak force {env.max_force_estimate_n:.0f} N "
              f"(limit {lim.max_force_N:g} N, from the simulated damper's model)"
              if env.max_force_estimate_n is not None else
