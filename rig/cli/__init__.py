@@ -19,6 +19,7 @@ COMMANDS: tuple[str, ...] = (
     "rig.cli.fit",
     "rig.cli.export",
     "rig.cli.run",
+    "rig.cli.report",
     "sim.cli",
 )
 
