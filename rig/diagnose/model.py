@@ -1,0 +1,362 @@
+"""The extended model of one test: NVEP plus a set of rig and damper effects.
+
+The physical chain the model follows (``docs/physics.md`` describes the simulated rig's)::
+
+    LVDT x_a ─[compliance c = 1/k_s, backlash gap b]─ rod x_d ─ mass m ─ damper: NVEP
+    (thermal, cavitation cap) + seal friction + gas spring ──> link force
+    ──[delay d | low-pass tau]──> load cell
+
+Shared effect parameters are given; the per-test NVEP parameters are fitted for them. The
+fit stays a fast variable-projection problem because every effect enters in one of three ways:
+
+* **kinematics** the NVEP sees: the force channel's delay evaluates the LVDT's Fourier series at
+  ``t - d``; compliance moves the rod by the link force (``x_d = x_a - c F``,
+  ``v_d = v_a - c dF/dt``, the measured force and its smoothed derivative); backlash shifts
+  the rod by half the gap towards the loaded side and, after each force reversal, opens the
+  gap until the actuator has crossed it (no force through the link meanwhile);
+* **additive** forces subtracted from the target before the NVEP fit: gas spring
+  ``k x + k2 x^2``, inertia ``m a``, seal friction ``Fs tanh(v / vs)``;
+* **maps** of the damper force: thermal drift multiplies the NVEP's viscous part by
+  ``1 - beta dT`` and its yield part by ``1 - alpha dT`` (dT the within-test heating), solved by a
+  fixed point on the target; cavitation caps one stroke's fluid force (samples at the cap are
+  censored from the NVEP fit and predicted by the cap); a first-order force low-pass is inverted
+  on the target (``F + tau dF/dt``) for the fit and applied to the prediction for the cost;
+  samples inside the backlash gap are predicted as the offset alone.
+
+Effects are a mapping ``name -> {parameter: value}`` in SI units (see :data:`PARAM_KEYS`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from rig.analysis import kernels
+from rig.diagnose.cases import Case
+
+Array = np.ndarray
+Effects = Mapping[str, Mapping[str, float]]
+
+#: the SI parameters of each effect in the model
+PARAM_KEYS: dict[str, tuple[str, ...]] = {
+    "accumulator": ("k", "k2"),          # N/m, N/m^2
+    "inertia": ("m",),                   # kg
+    "friction": ("Fs", "vs"),            # N, m/s
+    "thermal_drift": ("beta", "alpha"),  # 1/K (or 1/J without a temperature channel)
+    "compliance": ("c",),                # m/N (1 / series stiffness)
+    "sensor_delay": ("d", "tau"),        # s: pure delay, first-order low-pass time constant
+    "backlash": ("b",),                  # m, total freeplay
+    "cavitation": ("cap", "side"),       # N, +1 compression / -1 rebound stroke
+}
+
+CAVITATION_SOFTNESS_N = 20.0
+
+
+@njit(cache=True)
+def play(x: Array, half: float) -> Array:  # pragma: no cover - compiled
+    """Play operator (backlash) of half-width ``half`` over a periodic record (two passes)."""
+    n = x.shape[0]
+    y = np.empty(n)
+    yd = x[0]
+    for _ in range(2):
+        for i in range(n):
+            lo = x[i] - half
+            hi = x[i] + half
+            if yd < lo:
+                yd = lo
+            elif yd > hi:
+                yd = hi
+            y[i] = yd
+    return y
+
+
+@njit(cache=True)
+def lowpass(u: Array, dt: float, tau: float) -> Array:  # pragma: no cover - compiled
+    """First-order low-pass ``tau dy/dt = u - y`` over a periodic record (first-order hold)."""
+    n = u.shape[0]
+    y = np.empty(n)
+    if tau <= 0.0:
+        for i in range(n):
+            y[i] = u[i]
+        return y
+    e = math.exp(-dt / tau)
+    r = tau / dt * (1.0 - e)
+    s = 0.0
+    for i in range(n):
+        s += u[i]
+    yk = s / n
+    for _ in range(2):
+        up = u[n - 1]
+        for i in range(n):
+            # exact for an input linear between samples (first-order hold)
+            yk = u[i] - (u[i] - up) * (tau / dt) + (yk - up + (u[i] - up) * (tau / dt)) * e
+            up = u[i]
+            y[i] = yk
+    _ = r
+    return y
+
+
+def softmin(a: Array, cap: float | Array, s: float) -> Array:
+    """Smooth minimum of ``a`` and ``cap`` with softness ``s`` (the simulated rig's form)."""
+    m = np.minimum(a, cap)
+    return m - s * np.log1p(np.exp(-np.abs(a - cap) / s))
+
+
+def nvep_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:
+    """Viscous (Cve, Cvi) and yield (Kve, Fc) parts of the NVEP force at coordinates q."""
+    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
+    vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
+    svi = 0.5 * (1.0 + np.tanh((np.abs(v) - vy) / (4.0 * ey)))
+    sve = 1.0 - svi
+    return (sve * Cve + svi * Cvi) * v, sve * Kve * x + Fc * np.tanh(v / (4.0 * ec))
+
+
+def nvep_columns(q: Array, x: Array, v: Array) -> Array:
+    """The linear NVEP columns (Kve, Cve, Cvi, Fc, offset) at the shape parameters of q."""
+    vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
+    svi = 0.5 * (1.0 + np.tanh((np.abs(v) - vy) / (4.0 * ey)))
+    sve = 1.0 - svi
+    return np.column_stack([sve * x, sve * v, svi * v, np.tanh(v / (4.0 * ec)), np.ones_like(v)])
+
+
+@njit(cache=True)
+def backlash_side(x: Array, F: Array, b: float, h: float) -> Array:  # pragma: no cover
+    """Contact side of a link with freeplay ``b``: +1, -1, or 0 while the gap is open.
+
+    The gap opens when the link force (offset removed) falls to within ``h`` of zero on the
+    loaded side, and closes on the other side once the actuator has travelled ``b`` from
+    there. Two passes over a periodic record.
+    """
+    n = x.shape[0]
+    out = np.zeros(n)
+    s = 1.0 if F[0] >= 0.0 else -1.0
+    open_ = False
+    xc = 0.0
+    for _ in range(2):
+        for i in range(n):
+            if open_:
+                if abs(x[i] - xc) >= b:
+                    open_ = False
+                    s = -s
+            elif s * F[i] < h:
+                open_ = True
+                xc = x[i]
+            out[i] = 0.0 if open_ else s
+    return out
+
+
+@dataclass
+class View:
+    """What the NVEP part of the model sees in one test under a set of effects.
+
+    The arrays cover the test's samples ``idx`` when that is possible, else every sample; in
+    the second case ``pick`` selects the samples ``idx`` from them (None: every sample counts).
+    """
+
+    pick: Array | None
+    x: Array  # damper rod position about mid-stroke [m]
+    v: Array
+    a: Array
+    y: Array  # force target of the NVEP part (sensor inverted, additive forces removed)
+    add: Array  # additive forces (gas, inertia, friction) [N]
+    fit: Array | None  # samples that inform the NVEP fit (None: all)
+    contact: Array | None  # backlash: False while the gap is open
+    heat: Array | None  # thermal: within-test heating regressor
+    beta: float
+    alpha: float
+    cap: Array | None  # cavitation cap on the fluid force along the stroke [N]
+    side: float
+    tau: float  # force low-pass time constant [s]
+
+
+def _get(eff: Effects, name: str, key: str, default: float = 0.0) -> float:
+    p = eff.get(name)
+    if p is None:
+        return default
+    return float(p.get(key, default))
+
+
+def cavitation_cap(x: Array, cap: float, kappa: float) -> Array:
+    """The cap along the stroke: ``cap (1 - kappa x)^-1.4`` (gas pressure behind the piston)."""
+    return cap * np.maximum(1.0 - kappa * x, 0.05) ** -1.4
+
+
+def view(case: Case, eff: Effects, idx: Array | None = None) -> View:
+    """Apply the effects' kinematic and additive parts to one test (at samples ``idx``)."""
+    d = _get(eff, "sensor_delay", "d")
+    tau = _get(eff, "sensor_delay", "tau")
+    b = _get(eff, "backlash", "b")
+    full = tau > 0.0 or b > 0.0  # these need every sample (a filter, a play operator)
+    sel = None if full else idx
+    if d > 0.0:
+        x, v, a = case.kinematics_at(d, sel)
+    elif sel is None:
+        x, v, a = case.x, case.v, case.a
+    else:
+        x, v, a = case.x[sel], case.v[sel], case.a[sel]
+    F = case.F if sel is None else case.F[sel]
+    Fdot = case.Fdot if sel is None else case.Fdot[sel]
+    yF = F + tau * Fdot if tau > 0.0 else F
+    c = _get(eff, "compliance", "c")
+    if c > 0.0:
+        x = x - c * (yF - float(np.mean(case.F)))
+        v = v - c * Fdot
+    contact = None
+    if b > 0.0:
+        F0 = float(case.q0[7])
+        side = backlash_side(np.ascontiguousarray(x), np.ascontiguousarray(yF - F0), b,
+                             3.0 * case.noise_n)
+        contact = side != 0.0
+        x = x - 0.5 * b * side
+        v = np.where(contact, v, 0.0)
+        a = np.where(contact, a, 0.0)
+    add = np.zeros_like(x)
+    if "accumulator" in eff:
+        add = add + _get(eff, "accumulator", "k") * x + _get(eff, "accumulator", "k2") * x * x
+    if "inertia" in eff:
+        add = add + _get(eff, "inertia", "m") * a
+    if "friction" in eff:
+        vs = max(_get(eff, "friction", "vs", 1e-3), 1e-7)
+        add = add + _get(eff, "friction", "Fs") * np.tanh(v / vs)
+    y = yF - add
+    fit = contact
+    cap_arr = None
+    side_c = _get(eff, "cavitation", "side", 1.0) or 1.0
+    cap = _get(eff, "cavitation", "cap", math.inf) if "cavitation" in eff else math.inf
+    if math.isfinite(cap):
+        cap_arr = cavitation_cap(x, cap, _get(eff, "cavitation", "kappa"))
+        free = side_c * y < cap_arr - 3.0 * CAVITATION_SOFTNESS_N
+        fit = free if fit is None else (fit & free)
+    heat = None
+    beta = alpha = 0.0
+    if "thermal_drift" in eff:
+        heat = case.heat if sel is None else case.heat[sel]
+        beta = _get(eff, "thermal_drift", "beta")
+        alpha = _get(eff, "thermal_drift", "alpha")
+    pick = idx if (full and idx is not None) else None
+    return View(pick, np.ascontiguousarray(x), np.ascontiguousarray(v), a, y, add, fit, contact,
+                heat, beta, alpha, cap_arr, side_c, tau)
+
+
+def target(vw: View, q: Array) -> Array:
+    """The NVEP fit target: thermal multipliers undone at the current coordinates q."""
+    if vw.heat is None or (vw.beta == 0.0 and vw.alpha == 0.0):
+        return vw.y
+    visc, yld = nvep_parts(q, vw.x, vw.v)
+    return vw.y + vw.heat * (vw.beta * visc + vw.alpha * yld)
+
+
+def predict(case: Case, vw: View, q: Array) -> Array:
+    """The model's load-cell force on the view's samples."""
+    visc, yld = nvep_parts(q, vw.x, vw.v)
+    if vw.heat is not None:
+        visc = visc * (1.0 - vw.beta * vw.heat)
+        yld = yld * (1.0 - vw.alpha * vw.heat)
+    damper = visc + yld
+    if vw.cap is not None:
+        damper = vw.side * softmin(vw.side * damper, vw.cap, CAVITATION_SOFTNESS_N)
+    F = damper + vw.add + q[7]
+    if vw.contact is not None:
+        F = np.where(vw.contact, F, q[7])
+    if vw.tau > 0.0:
+        F = lowpass(np.ascontiguousarray(F), case.dt, vw.tau)
+    return F
+
+
+# restarts around the warm start: narrower smoothing widths (a baseline that absorbed an
+# effect widened them), a shifted yield velocity
+_START_STEPS = np.array([(1.0, 1.0, 0.35), (1.0, 1.0, 0.6), (1.0, 0.5, 0.5), (1.0, 0.5, 1.0),
+                         (0.8, 1.0, 1.0), (1.25, 1.0, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 1.8)])
+
+
+def _starts(x: Array, v: Array, y: Array, q: Array) -> Array:
+    """Best of a few shape-parameter restarts around q, on the projected cost."""
+    vmax = float(np.max(np.abs(v))) or 1.0
+    base = np.exp(q[4:7])
+    phis = base[None, :] * _START_STEPS
+    phis[:, 0] = np.minimum(phis[:, 0], 0.95 * vmax)
+    sl = slice(None, None, max(1, len(x) // 400))
+    xs, vs, ys = (np.ascontiguousarray(a[sl]) for a in (x, v, y))
+    costs, th = kernels.nvep_projected(xs, vs, ys, phis, True)
+    k = int(np.argmin(costs))
+    return np.concatenate([th[k, :4], np.log(phis[k]), th[k, 4:5]])
+
+
+def fit_nvep(
+    case: Case, vw: View, q0: Array, iters: int = 1, max_iter: int = 40, tol: float = 1e-9,
+    restart: bool = True,
+) -> Array:
+    """Refit the per-test NVEP on the view's samples.
+
+    Two starts: the warm start ``q0`` and the best cell of a small projected grid over the shape
+    parameters (vy, eps_y, eps_c); the lower final cost wins. The second start matters: a
+    baseline that absorbed an effect (a delay widening eps_c, say) is a local minimum once the
+    effect is modelled.
+    """
+    q = np.clip(q0, case.lower, case.upper)
+    n = len(vw.x)
+    if vw.pick is not None:
+        sel = np.zeros(n, dtype=bool)
+        sel[vw.pick] = True
+    else:
+        sel = np.ones(n, dtype=bool)
+    if vw.fit is not None:
+        sel &= vw.fit
+    if sel.sum() < 12:
+        return q
+    x, v = np.ascontiguousarray(vw.x[sel]), np.ascontiguousarray(vw.v[sel])
+    rounds = iters if vw.heat is not None else 1
+    best_q, best_c = q, math.inf
+    for r in range(max(1, rounds)):
+        y = np.ascontiguousarray(target(vw, best_q if r else q)[sel])
+        starts = [best_q if r else q]
+        if restart and r == 0:
+            starts.append(np.clip(_starts(x, v, y, q), case.lower, case.upper))
+        best_c = math.inf
+        for q_start in starts:
+            qn, cost, _nfev, _conv = kernels.nvep_lm(x, v, y, q_start, case.lower, case.upper,
+                                                     True, max_iter, tol)
+            if cost < best_c:
+                best_q, best_c = qn, cost
+    return best_q
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One test under one model: the refitted NVEP, the prediction and its cost."""
+
+    q: Array
+    Fhat: Array
+    cost: float
+
+    def force_error(self, case: Case) -> float:
+        """Eq (27): RMS force error over the maximum measured force."""
+        return math.sqrt(self.cost / case.n) / case.fmax if case.fmax > 0 else math.nan
+
+    def damping_error(self, case: Case) -> float:
+        """Relative error of the model's equivalent damping against the measured Ceq."""
+        ceq = float(case.ceq_w @ self.Fhat)
+        return abs(ceq - case.Ceq) / abs(case.Ceq) if case.Ceq else math.nan
+
+
+def evaluate(
+    case: Case, eff: Effects, q0: Array, idx: Array | None = None, iters: int = 2,
+    max_iter: int = 40, restart: bool = True,
+) -> Evaluation:
+    """Refit the per-test NVEP under ``eff`` and score the prediction.
+
+    With ``idx`` (sample indices) the fit and the cost use those samples only: the profiles
+    over shared parameters run on a decimated test. ``Fhat`` covers the same samples.
+    """
+    vw = view(case, eff, idx)
+    q = fit_nvep(case, vw, q0, iters, max_iter, restart=restart)
+    Fhat = predict(case, vw, q)
+    if vw.pick is not None:
+        Fhat = Fhat[vw.pick]
+    F = case.F if idx is None else case.F[idx]
+    r = F - Fhat
+    return Evaluation(q, Fhat, float(r @ r))

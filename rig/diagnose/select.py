@@ -1,0 +1,364 @@
+"""Evidence for a candidate effect, and forward selection of the effects the data demand.
+
+A candidate fitted on top of the current model (:mod:`rig.diagnose.effects`) is **accepted**
+only when every one of these holds:
+
+1. **information criterion**: ``dBIC = sum_i n_eff,i ln(RSS1_i / RSS0_i) + k ln(sum_i n_eff,i)
+   < -BIC_MIN`` with the residual sums of squares of the refitted model on every sample and
+   ``n_eff,i`` the AR(1) effective sample count of test i's residual under the candidate (a
+   residual that is smooth over 50 samples counts as a few samples, not 50);
+2. **held-out tests**: the tests, sorted by current and frequency, are split alternately into two
+   halves; the shared parameters fitted on either half must lower the cost of the other half;
+   with a validation set, the parameters fitted on all identification tests must lower the
+   validation cost (per-test NVEP refitted, shared parameters held);
+3. **bounds**: the primary parameters lie inside their physical range and not at its ends or at
+   the null (the estimate is not a grid edge);
+4. **stability**: over ``BOOT`` bootstrap resamples of the tests (seeded), at most 10 % of the
+   re-estimates land at the null or a bound, and the 90 % interval of each primary parameter is
+   narrower than its estimate.
+
+Forward selection adds the accepted candidate with the most negative dBIC, refits, and tries the
+rest again on top, until none is accepted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from rig.analysis.fitting import effective_samples
+from rig.diagnose import model as M
+from rig.diagnose.cases import Case
+from rig.diagnose.effects import (
+    CANDIDATES,
+    Candidate,
+    Context,
+    Point,
+    Profile,
+    profile_indices,
+)
+from rig.diagnose.locate import describe, locate
+
+Array = np.ndarray
+
+BIC_MIN = 10.0
+BOOT = 50
+BAD_FRACTION = 0.10
+MODE_BIC = 10.0  # BIC difference below which two modes of an effect are not told apart
+
+
+@dataclass
+class State:
+    """A model over a set of tests: effects and the per-test evaluations."""
+
+    cases: list[Case]
+    effects: dict[str, dict[str, float]]
+    evals: list[M.Evaluation]
+
+    @property
+    def costs(self) -> Array:
+        """Per-test residual sums of squares."""
+        return np.array([e.cost for e in self.evals])
+
+    def force_errors(self) -> list[float]:
+        """Per-test eq (27) errors."""
+        return [e.force_error(c) for c, e in zip(self.cases, self.evals, strict=True)]
+
+    def damping_errors(self) -> list[float]:
+        """Per-test damping errors."""
+        return [e.damping_error(c) for c, e in zip(self.cases, self.evals, strict=True)]
+
+    def force_error(self) -> float:
+        """Mean eq (27) error over the tests."""
+        return float(np.mean(self.force_errors())) if self.cases else math.nan
+
+    def damping_error(self) -> float:
+        """Mean damping error over the tests."""
+        return float(np.nanmean(self.damping_errors())) if self.cases else math.nan
+
+    def residuals(self) -> list[Array]:
+        """Per-test residuals (recording minus model)."""
+        return [c.F - e.Fhat for c, e in zip(self.cases, self.evals, strict=True)]
+
+    def neff(self) -> Array:
+        """Per-test AR(1) effective sample counts of the residuals."""
+        return np.array([effective_samples(r) for r in self.residuals()])
+
+
+def refit(state: State, effects: dict[str, dict[str, float]]) -> State:
+    """The same tests under other effects (per-test NVEP refitted, warm-started)."""
+    evals = [M.evaluate(c, effects, e.q) for c, e in zip(state.cases, state.evals, strict=True)]
+    return State(state.cases, {k: dict(v) for k, v in effects.items()}, evals)
+
+
+def baseline(cases: Sequence[Case]) -> State:
+    """The NVEP fitted per test, no effects."""
+    cs = list(cases)
+    return State(cs, {}, [M.evaluate(c, {}, c.q0) for c in cs])
+
+
+def distinct_frequencies(cases: Sequence[Case], tol: float = 0.02) -> int:
+    """How many drive frequencies the tests span (within ``tol``, relative)."""
+    fs = sorted(c.frequency_hz for c in cases)
+    n = 0
+    last = -math.inf
+    for f in fs:
+        if f > last * (1 + tol):
+            n += 1
+            last = f
+    return n
+
+
+def context(state: State, log: Callable[[str], None]) -> Context:
+    """The candidates' view of the current model (profile samples, null costs, n_eff)."""
+    idx = [profile_indices(c) for c in state.cases]
+    null = np.array([M.evaluate(c, state.effects, e.q, i, iters=1).cost
+                     for c, e, i in zip(state.cases, state.evals, idx, strict=True)])
+    return Context(
+        cases=state.cases, effects={k: dict(v) for k, v in state.effects.items()},
+        q=[e.q for e in state.evals], idx=idx, null=null, neff=state.neff(),
+        n_sub=np.array([len(i) for i in idx], dtype=float), null_full=state.costs,
+        frequencies=distinct_frequencies(state.cases), log=log,
+    )
+
+
+def halves(cases: Sequence[Case]) -> tuple[Array, Array]:
+    """Alternate split of the tests sorted by current, then frequency (both halves span both)."""
+    order = sorted(range(len(cases)), key=lambda i: (cases[i].current_a or 0.0,
+                                                      cases[i].frequency_hz))
+    a = np.zeros(len(cases))
+    b = np.zeros(len(cases))
+    for r, i in enumerate(order):
+        (a if r % 2 == 0 else b)[i] = 1.0
+    return a, b
+
+
+def delta_bic(c0: Array, c1: Array, neff: Array, k: int) -> float:
+    """Information-criterion change counted on effective samples (negative favours c1)."""
+    ok = (c0 > 0) & (c1 > 0)
+    return float(np.sum(neff[ok] * np.log(c1[ok] / c0[ok])) + k * math.log(max(neff.sum(), 2.0)))
+
+
+@dataclass
+class Trial:
+    """A candidate fitted on top of the current model, with its evidence."""
+
+    name: str
+    candidate: Candidate
+    params: dict[str, float]
+    option: str
+    state: State | None
+    evidence: dict[str, Any]
+    accepted: bool
+    reasons: list[str] = field(default_factory=list)
+    profile: Profile | None = None
+    point: Point | None = None
+
+
+def _primary_values(cand: Candidate, p: dict[str, float]) -> dict[str, float]:
+    keys = [k for k in cand.primary if abs(p.get(k, 0.0)) > 0] or list(cand.primary[:1])
+    return {k: p.get(k, 0.0) for k in keys}
+
+
+def assess(
+    cand: Candidate, ctx: Context, state: State, validation: State | None, seed: int = 0,
+) -> Trial:
+    """Fit one candidate on top of ``state`` and weigh the evidence for it."""
+    reasons: list[str] = []
+    prof = cand.profile(ctx)
+    pt = prof.estimate()
+    params = prof.params(pt)
+    option = prof.labels[pt[0]]
+    pscore = prof.score(pt)
+    if not pscore < 0:
+        # the best point does not even lower the cost on the profile samples: no refit needed
+        ev0: dict[str, Any] = {"delta_bic": pscore + cand.k * math.log(max(ctx.neff.sum(), 2.0)),
+                               "delta_bic_from": "profile", "option": option}
+        reasons.append("information criterion: no point of the profile lowers the cost")
+        return Trial(cand.name, cand, params, option, None, ev0, False, reasons, prof, pt)
+    new = refit(state, ctx.with_effect(cand.name, params))
+    if cand.linear:
+        # the quadratic profile holds the NVEP shape parameters at the current model's values,
+        # which absorbed part of the effect: re-solve at the refitted shapes until it settles
+        for _ in range(3):
+            ctx1 = replace(ctx, q=[e.q for e in new.evals])
+            p1 = cand.profile(ctx1)
+            pt1 = p1.estimate()
+            params1 = p1.params(pt1)
+            change = max(abs(params1[k] - params[k]) / max(abs(params[k]), 1e-300)
+                         for k in cand.primary)
+            params, option, prof, pt = params1, p1.labels[pt1[0]], p1, pt1
+            new = refit(new, ctx.with_effect(cand.name, params))
+            if change < 0.01:
+                break
+    c0, c1 = state.costs, new.costs
+    neff1 = new.neff()
+    dbic = delta_bic(c0, c1, neff1, cand.k)
+    ev: dict[str, Any] = {
+        "delta_bic": dbic, "effective_samples": float(neff1.sum()),
+        "raw_samples": int(sum(c.n for c in state.cases)), "shared_parameters": cand.k,
+        "option": option,
+    }
+    if not dbic < -BIC_MIN:
+        reasons.append(f"information criterion: dBIC = {dbic:.1f} (needs < {-BIC_MIN:g})")
+    # held-out halves
+    wa, wb = halves(state.cases)
+    ho: dict[str, Any] = {}
+    ok_halves = True
+    for name, wfit, wtest in (("A", wa, wb), ("B", wb, wa)):
+        if wfit.sum() == 0 or wtest.sum() == 0:
+            continue
+        p_h = prof.estimate(wfit)
+        gain = prof.score(p_h, wtest)
+        cost = prof.costs(p_h)
+        fe0 = [math.sqrt(prof.null[i] / prof.n_sub[i]) / c.fmax
+               for i, c in enumerate(state.cases) if wtest[i]]
+        fe1 = [math.sqrt(cost[i] / prof.n_sub[i]) / c.fmax
+               for i, c in enumerate(state.cases) if wtest[i]]
+        ho[f"fit_on_{name}"] = {
+            "params": cand.report(prof.params(p_h), state.cases), "gain_on_other": gain,
+            "force_error_before": float(np.mean(fe0)), "force_error_after": float(np.mean(fe1)),
+        }
+        if not gain < 0:
+            ok_halves = False
+    ev["heldout"] = ho
+    if not ok_halves:
+        reasons.append("held-out: parameters fitted on one half of the tests do not improve "
+                       "the other half")
+    # validation set
+    val_state = None
+    if validation is not None and validation.cases:
+        val_state = refit(validation, {**validation.effects, cand.name: dict(params)})
+        g = delta_bic(validation.costs, val_state.costs, val_state.neff(), 0)
+        ev["validation"] = {"gain": g, "force_error_before": validation.force_error(),
+                            "force_error_after": val_state.force_error()}
+        if not g < 0:
+            reasons.append(f"validation: the validation cost does not fall (gain {g:.1f})")
+    # bounds
+    bp = cand.bound_problem(params)
+    ev["bounds"] = bp or "inside"
+    if bp:
+        reasons.append(f"bounds: {bp}")
+    # bootstrap over tests
+    rng = np.random.default_rng(seed)
+    n = len(state.cases)
+    prim = _primary_values(cand, params)
+    draws: dict[str, list[float]] = {k: [] for k in prim}
+    bad = 0
+    opts: dict[str, int] = {}
+    for _ in range(BOOT):
+        w = rng.multinomial(n, np.full(n, 1.0 / n)).astype(float)
+        pb = prof.estimate(w)
+        pp = prof.params(pb)
+        opts[prof.labels[pb[0]]] = opts.get(prof.labels[pb[0]], 0) + 1
+        if cand.bound_problem(pp) or not prof.score(pb, w) < 0:
+            bad += 1
+        for k in draws:
+            draws[k].append(prof.value(pb, k, w) if k in pp else 0.0)
+    boot: dict[str, Any] = {"resamples": BOOT, "at_null_or_bound": bad / BOOT,
+                            "options": opts, "interval_90": {}}
+    stable = bad / BOOT <= BAD_FRACTION
+    for k, vals in draws.items():
+        lo, hi = np.percentile(vals, [5, 95])
+        q = cand.param(k)
+        boot["interval_90"][q.out] = [float(lo) * q.scale, float(hi) * q.scale]
+        if not (hi - lo) <= abs(prim[k]):
+            stable = False
+    boot["stable"] = stable
+    ev["bootstrap"] = boot
+    if not stable:
+        reasons.append(f"bootstrap: unstable ({100 * bad / BOOT:.0f}% of resamples at the null "
+                       "or a bound, or the 90% interval wider than the estimate)")
+    if len(prof.options) > 1:
+        ev["option_scores"] = {lab: prof.option_score(o) for o, lab in enumerate(prof.labels)}
+    tr = Trial(cand.name, cand, params, option, new, ev, not reasons, reasons, prof, pt)
+    tr.evidence["validation_state"] = val_state
+    return tr
+
+
+def where(state0: State, state1: State) -> dict[str, Any]:
+    """Where an effect acts: the decomposition of the model change it brings."""
+    diff = [e1.Fhat - e0.Fhat for e0, e1 in zip(state0.evals, state1.evals, strict=True)]
+    loc = locate(state0.cases, diff)
+    r0 = sum(float(r @ r) for r in state0.residuals())
+    r1 = sum(float(r @ r) for r in state1.residuals())
+    loc["residual_energy_removed"] = 1.0 - r1 / r0 if r0 > 0 else 0.0
+    loc["summary"] = describe(loc)
+    return loc
+
+
+@dataclass
+class Selection:
+    """The outcome of forward selection over the per-test candidates."""
+
+    steps: list[Trial]
+    states: list[State]  # state after each accepted step (states[0]: the start)
+    validation_states: list[State | None]
+    rejected: dict[str, Trial]
+    blocked: dict[str, str]
+    ambiguities: list[dict[str, Any]]
+
+
+def forward_select(
+    state: State, validation: State | None = None, log: Callable[[str], None] | None = None,
+    seed: int = 0, max_effects: int = 4, candidates: Sequence[type[Candidate]] = CANDIDATES,
+) -> Selection:
+    """Add accepted effects one at a time (most negative dBIC first) until none is accepted."""
+    say = log or (lambda s: None)
+    steps: list[Trial] = []
+    states = [state]
+    vstates: list[State | None] = [validation]
+    rejected: dict[str, Trial] = {}
+    blocked: dict[str, str] = {}
+    ambiguities: list[dict[str, Any]] = []
+    for _ in range(max_effects):
+        ctx = context(state, say)
+        trials = []
+        for cls in candidates:
+            cand = cls()
+            if cand.name in state.effects:
+                continue
+            why = cand.blocked(ctx)
+            if why:
+                blocked[cand.name] = why
+                continue
+            t0 = time.perf_counter()
+            tr = assess(cand, ctx, state, validation, seed)
+            tr.evidence["time_s"] = time.perf_counter() - t0
+            say(f"  [{tr.evidence['time_s']:.1f} s]"
+                f"  {cand.name:14s} dBIC {tr.evidence['delta_bic']:10.1f}  "
+                f"{'accepted' if tr.accepted else 'rejected: ' + '; '.join(tr.reasons)}")
+            trials.append(tr)
+        ok = [t for t in trials if t.accepted]
+        for t in trials:
+            if not t.accepted:
+                rejected[t.name] = t
+        if not ok:
+            break
+        best = min(ok, key=lambda t: t.evidence["delta_bic"])
+        rejected.pop(best.name, None)
+        assert best.state is not None
+        best.evidence["where"] = where(state, best.state)
+        scores = best.evidence.get("option_scores")
+        if best.name == "sensor_delay" and scores:
+            vals = sorted(scores.values())
+            if len(vals) > 1 and vals[1] - vals[0] < MODE_BIC:
+                ambiguities.append({
+                    "effect": "sensor_delay", "what": "mode (delay or low-pass)",
+                    "reason": (f"a pure delay and a first-order low-pass fit equally well "
+                               f"(scores {', '.join(f'{k} {v:.1f}' for k, v in scores.items())}"
+                               f"); at these frequencies both are a phase lag"),
+                })
+        steps.append(best)
+        state = best.state
+        states.append(state)
+        validation = best.evidence.get("validation_state") or validation
+        vstates.append(validation)
+        rep = best.candidate.report(best.params, state.cases)
+        say(f"accepted {best.name} ({best.option}): {rep}")
+    return Selection(steps, states, vstates, rejected, blocked, ambiguities)
