@@ -442,7 +442,12 @@ def bouc_wen_initial(data: FitData, hbv: FitResult | None = None) -> dict[str, f
 def fit_bouc_wen(
     data: FitData, offset: bool = True, starts: int = 3, hbv: FitResult | None = None
 ) -> FitResult:
-    """Modified Bouc-Wen fit (A = 301 and n = 2 fixed, x0 = 0; the offset takes k1 x0)."""
+    """Modified Bouc-Wen fit (A = 301 and n = 2 fixed, x0 = 0; the offset takes k1 x0).
+
+    Up to ``starts`` starts (the data-driven estimate, then beta and gamma scaled by 0.2 and 5);
+    given the hysteretic biviscous fit ``hbv``, later starts are skipped once a start fits at
+    least as well as it.
+    """
     t0 = time.perf_counter()
     m, F = data.motion, data.F
     p0 = bouc_wen_initial(data, hbv)
@@ -482,6 +487,9 @@ def fit_bouc_wen(
         nfev += int(res.nfev)
         if best is None or res.cost < best.cost:
             best = res
+        # further starts only when this one fits worse than the hysteretic biviscous model
+        if hbv is not None and math.sqrt(2.0 * best.cost / len(F)) <= hbv.force_error:
+            break
     if best is None:
         return _finish("bouc_wen", data, {**BOUC_WEN_FIXED, **p0}, 0.0, False,
                        "no start could be integrated", None, (), nfev, t0)
