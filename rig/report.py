@@ -644,6 +644,16 @@ def pct(x: float | None, sig: int = 4) -> str:
     return f"{100.0 * x:.{sig}g}"
 
 
+def ms(seconds: float) -> str:
+    """A time in milliseconds, three significant digits, never in exponent form."""
+    x = 1e3 * seconds
+    if not math.isfinite(x):
+        return "-"
+    if x >= 100:
+        return f"{x:.0f}"
+    return f"{x:.3g}" if x >= 0.001 else f"{x:.4f}"
+
+
 def mean_sd(vals: Sequence[float]) -> tuple[float, float]:
     """Mean and sample standard deviation (0 for a single value) of the finite values."""
     v = [x for x in vals if math.isfinite(x)]
@@ -1046,6 +1056,9 @@ def figure_temperature(
     ax.errorbar(np.array(idx) + 1, mean, yerr=[mean - lo, hi - mean], fmt="o-", ms=3.5, lw=1.0,
                 capsize=2, color="tab:red", ecolor="0.6")
     ax.set_xlabel("test in run order", fontsize=11)
+    if len(labels) <= 24:
+        ax.set_xticks(np.arange(len(labels)) + 1, list(labels), rotation=45, ha="right",
+                      fontsize=8)
     ax.set_ylabel("damper temperature T [°C]", fontsize=11)
     ax.set_title(f"Temperature over the campaign ({source})", fontsize=12)
     _style(ax)
@@ -1511,9 +1524,13 @@ class _Context:
             self._save(figure_errors(g, models, what, f"{fig_no}: {label} {what}"), fname,
                        f"{fig_no}: mean {what} per model on the {label.lower()} set, zero "
                        "field and applied field apart, whiskers one standard deviation.")
-            if not g.n_zero:
+            if not g.n_zero and not g.n_field:
+                d.missing(f"{fig_no}a, {fig_no}b", "zero field and applied field cannot be told "
+                          f"apart: the current is unknown for all {g.n_unknown} tests (their "
+                          "errors are shown together as 'current unknown')")
+            elif not g.n_zero:
                 d.missing(f"{fig_no}a", f"no zero-field test (I = 0) in the {label.lower()} set")
-            if not g.n_field:
+            elif not g.n_field:
                 d.missing(f"{fig_no}b", f"no test with an applied field in the {label.lower()} "
                           "set" + (" whose current is known" if g.n_unknown else ""))
         rows = []
@@ -1571,10 +1588,10 @@ class _Context:
             alltimes = [t.fits[m].time_s for t in self.tests]
             ratio = [t.wall_s / base[t.test] for t in tm if base.get(t.test)]
             rows.append((SHORT.get(m, m),
-                         *(f"{1e3 * t.wall_s:.3g} (cpu {1e3 * t.cpu_s:.3g})" for t in tm),
+                         *(f"{ms(t.wall_s)} (cpu {ms(t.cpu_s)})" for t in tm),
                          " / ".join(str(t.nfev) for t in tm),
-                         f"{1e3 * statistics.median(alltimes):.3g} ({1e3 * max(alltimes):.3g})",
-                         f"{statistics.fmean(ratio):.2g}x" if ratio else "-"))
+                         f"{ms(statistics.median(alltimes))} ({ms(max(alltimes))})",
+                         f"{ms(statistics.fmean(ratio) / 1e3)}x" if ratio else "-"))
         d.table(hdr, rows, f"Table 3: time per fit at {fmt_hz(ch.frequency_hz)} Hz, best of "
                 f"{max(1, self.repeats)} run(s), wall (CPU) in ms; evaluations = model "
                 "evaluations of the final fit")

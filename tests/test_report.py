@@ -283,7 +283,9 @@ def test_unknown_currents_and_no_validation_are_named(campaign: dict[str, Path])
     for fig in ("Figs. 16-17 (predicted cycles)", "Figs. 18-19 (prediction errors)"):
         assert nd[fig] == "no validation set given (--validate PATH)"
     assert nd["Fig. 10"] == "model 'bingham' not selected (--models)"
-    assert "Fig. 14a" in nd and "Fig. 14b" in nd and "campaign record" in nd
+    assert ("cannot be told apart: the current is unknown for all 9 tests"
+            in nd["Fig. 14a, Fig. 14b"])
+    assert "Fig. 15a, Fig. 15b" in nd and "campaign record" in nd
     assert "temperatures" not in nd  # the T_C channel is kept, so the temperature figure is drawn
     pngs = {p.name for p in out.glob("*.png")}
     assert pngs == {"fig02_cycles.png", "fig12_hysteretic_biviscous_reconstruction.png",
