@@ -16,13 +16,17 @@ Acquisition
     instead of sleeping. During a pause the DAQ streams at ``monitor_rate_hz``.
 
 On-line identification
-    Each recorded cycle is published as a :class:`rig.records.CycleRecord` (kinematics from the
-    Fourier series) and queued to a fitter in a worker thread (or process), which runs
-    :func:`rig.analysis.online.fit_cycle` on the cycle decimated to about
-    ``fit_points_per_cycle`` samples. Results come back on a queue and are published by the
-    engine thread. ``FitRecord.latency_s`` is the time from the moment the cycle's last sample
-    was read to the moment its fit was ready (queueing included). A test ends only after its
-    fits (or after ``fit_timeout_s``, with an event).
+    Each recorded cycle's frequency is measured from its two mid-level crossings
+    (:func:`cycle_frequency`); the cycle, decimated to about ``fit_points_per_cycle`` samples,
+    is queued to a fitter in a worker process (:class:`ProcessFitter`, its own interpreter and
+    core) or thread (:class:`ThreadFitter`), which runs :func:`rig.analysis.online.fit_cycle`;
+    then the cycle is published as a :class:`rig.records.CycleRecord` (kinematics from the
+    Fourier series at the measured frequency). Results come back on a queue and are published
+    by the engine thread, after their cycle. ``FitRecord.latency_s`` is the time from the
+    moment the engine had the cycle to the moment its fit was ready (queueing and transfer
+    included). A test ends only after its fits (or after ``fit_timeout_s``, with an event); a
+    test cut short keeps the fits of the cycles it recorded (waiting up to
+    ``abort_fit_wait_s`` once the rig is safe).
 
 Interlocks (every block, and the device checks every heartbeat period)
     ``force``  ``|F| > limits.max_force_N``;  ``stroke``  ``|x| > limits.max_stroke_mm`` or the
@@ -99,6 +103,7 @@ __all__ = [
     "ProcessFitter",
     "RunSummary",
     "ThreadFitter",
+    "cycle_frequency",
     "cycle_stats",
     "run_campaign",
 ]
@@ -118,11 +123,17 @@ class EngineOptions:
 
     ``heartbeat_timeout_s`` is the drive's watchdog timeout: a heartbeat written later than that
     is a trip (the drive will have stopped itself). ``None`` leaves that check to the drive.
+    ``min_block_s``: when the DAQ had less than this much data ready, the engine waits for
+    the rest before reading again (fewer, larger blocks: less CPU for the same data; the
+    interlocks react within this time). ``max_lost_frames`` is per test. ``monitor_rate_hz``
+    is the DAQ rate during pauses. ``stop_timeout_cycles`` and ``record_timeout_cycles`` bound
+    (in periods, plus 0.5 s) the wait for the rod to come to rest after a stop and for the
+    next whole cycle while settling or recording.
     """
 
     on_trip: Literal["stop", "pause"] = "stop"
     fit_models: tuple[str, ...] = ONLINE_MODELS
-    fit_points_per_cycle: int = 500
+    fit_points_per_cycle: int = 300
     fit_timeout_s: float = 60.0
     fitter: Literal["thread", "process"] = "thread"
     max_lost_frames: int = 10
@@ -132,6 +143,8 @@ class EngineOptions:
     stop_timeout_cycles: float = 4.0
     record_timeout_cycles: float = 3.0
     daq_timeout_s: float | None = None
+    min_block_s: float = 0.02
+    abort_fit_wait_s: float = 5.0
     handle_sigint: bool = True
 
     def __post_init__(self) -> None:
@@ -337,8 +350,12 @@ class FitOutcome:
 
 def _fit_job(t: Array, x: Array, F: Array, frequency_hz: float,
              models: tuple[str, ...]) -> tuple[dict[str, Any], float]:
-    """Run one fit (also in a worker process); returns the FitRecord fields and compute time."""
-    fit = fit_cycle(t, x, F, frequency_hz, models)
+    """Run one fit (also in a worker process); returns the FitRecord fields and compute time.
+
+    ``frequency_hz`` is the cycle's measured frequency (:func:`cycle_frequency`), so the fit
+    does not search for it again.
+    """
+    fit = fit_cycle(t, x, F, frequency_hz, models, refine=False)
     rec = fit.record("", 0)
     return ({"energy_J": rec.energy_J, "Ceq_Ns_m": rec.Ceq_Ns_m,
              "Kstorage_N_m": rec.Kstorage_N_m, "Kloss_N_m": rec.Kloss_N_m,
@@ -410,54 +427,110 @@ class ThreadFitter:
         self._thread.join(30.0)
 
 
+def _fit_worker(conn: Any, models: tuple[str, ...]) -> None:
+    """The fitter process: jobs in, results out, until ``None`` or the pipe closes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the engine's to handle
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        key, t, x, F, f = job
+        try:
+            fields, compute = _fit_job(t, x, F, f, models)
+            conn.send((key, fields, compute, None))
+        except Exception as err:  # reported as an event
+            conn.send((key, None, 0.0, f"{type(err).__name__}: {err}"))
+
+
 class ProcessFitter:
-    """Fits cycles in one worker process (its own interpreter: no GIL shared with acquisition)."""
+    """Fits cycles in one worker process (its own interpreter: no GIL shared with acquisition).
+
+    Jobs go over a pipe from a sender thread (so a busy worker never blocks the engine) and
+    results come back to a receiver thread, which time-stamps them.
+    """
 
     def __init__(self, models: Sequence[str] = ONLINE_MODELS,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+                 clock: Callable[[], float] = time.perf_counter,
+                 start_timeout_s: float = 120.0) -> None:
         import multiprocessing
-        from concurrent.futures import Future, ProcessPoolExecutor
+        import os
 
         self.models = tuple(models)
         self._clock = clock
-        import os
-
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_fit_worker, args=(child, self.models),
+                                 name="online-fitter", daemon=True)
         # the worker's BLAS single-threaded too (read when the child loads numpy)
         saved = os.environ.get("OPENBLAS_NUM_THREADS")
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
         try:
-            self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-            self._pool.submit(int, 0).result()  # the worker process starts now
+            self._proc.start()
         finally:
             if saved is None:
                 del os.environ["OPENBLAS_NUM_THREADS"]
             else:
                 os.environ["OPENBLAS_NUM_THREADS"] = saved
-        self._Future = Future
+        child.close()
+        self._jobs: dict[int, FitJob] = {}
+        self._next = 0
         self._done: queue.Queue[FitOutcome] = queue.Queue()
+        self._send: queue.Queue[tuple[Any, ...] | None] = queue.Queue()
         self._outstanding: dict[str, int] = {}
         self._lock = threading.Lock()
-        # warm the worker up (imports, compiled kernels) before the first real cycle
-        w = 2 * math.pi
-        t = np.arange(200) / 200.0
-        self._pool.submit(_fit_job, t, 0.01 * np.sin(w * t), 100 * np.cos(w * t), 1.0,
-                          self.models).result()
+        try:
+            # warm the worker up (imports, compiled kernels) before the first real cycle
+            w = 2 * math.pi
+            t = np.arange(200) / 200.0
+            self._conn.send((-1, t, 0.01 * np.sin(w * t), 100 * np.cos(w * t), 1.0))
+            if not self._conn.poll(start_timeout_s):
+                raise RuntimeError("the fitter process did not start")
+            self._conn.recv()
+        except BaseException:
+            self._proc.kill()
+            self._proc.join()
+            self._conn.close()
+            raise
+        self._sender = threading.Thread(target=self._send_main, name="fitter-send",
+                                        daemon=True)
+        self._receiver = threading.Thread(target=self._recv_main, name="fitter-recv",
+                                          daemon=True)
+        self._sender.start()
+        self._receiver.start()
+
+    def _send_main(self) -> None:
+        while True:
+            item = self._send.get()
+            try:
+                self._conn.send(item)
+            except (OSError, ValueError):
+                return
+            if item is None:
+                return
+
+    def _recv_main(self) -> None:
+        while True:
+            try:
+                key, fields, compute, error = self._conn.recv()
+            except (EOFError, OSError, ValueError, TypeError):
+                return
+            now = self._clock()
+            with self._lock:
+                job = self._jobs.pop(key, None)
+            if job is not None:
+                self._done.put(_outcome(job, fields, compute, error, now))
 
     def submit(self, job: FitJob) -> None:
         """Queue a cycle for fitting."""
         with self._lock:
             self._outstanding[job.test_id] = self._outstanding.get(job.test_id, 0) + 1
-        fut = self._pool.submit(_fit_job, job.t, job.x, job.F, job.frequency_hz, self.models)
-
-        def done(f: Any) -> None:
-            now = self._clock()
-            try:
-                fields, compute = f.result()
-                self._done.put(_outcome(job, fields, compute, None, now))
-            except Exception as err:  # reported as an event
-                self._done.put(_outcome(job, None, 0.0, f"{type(err).__name__}: {err}", now))
-
-        fut.add_done_callback(done)
+            key = self._next
+            self._next += 1
+            self._jobs[key] = job
+        self._send.put((key, job.t, job.x, job.F, job.frequency_hz))
 
     def poll(self) -> list[FitOutcome]:
         """Every result ready now."""
@@ -478,8 +551,16 @@ class ProcessFitter:
             return self._outstanding.get(test_id, 0)
 
     def close(self) -> None:
-        """Stop the worker process."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the worker process (a fit in progress is finished first) and both threads."""
+        self._send.put(None)
+        self._sender.join(10.0)
+        self._proc.join(10.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._conn.close()
+        self._receiver.join(10.0)
+        self._proc.close()
 
 
 # ----------------------------------------------------------------------------- cycle statistics
@@ -505,6 +586,26 @@ def cycle_stats(x: Array, F: Array, frequency_hz: float) -> CycleStats:
     w = 2.0 * math.pi * frequency_hz
     ceq = energy / (math.pi * w * amp * amp) if amp > 0 else 0.0
     return CycleStats(amp, fpp, ceq)
+
+
+def cycle_frequency(t: Array, x: Array, nominal_hz: float, points: int = 6) -> float:
+    """The frequency of one whole cycle from its two mid-level crossings.
+
+    The cycle runs from an upward crossing of its mean level to just before the next one;
+    each crossing is placed by a straight line through the ``points`` samples at that end.
+    Falls back to ``nominal_hz`` if the estimate is more than 2 % off it (a malformed cycle).
+    """
+    k = min(points, len(t) // 4)
+    if k < 2:
+        return nominal_hz
+    m = float(np.mean(x))
+
+    def crossing(ts: Array, xs: Array) -> float:
+        slope, icpt = np.polyfit(ts - ts[0], xs, 1)
+        return float(ts[0] + (m - icpt) / slope) if slope > 0 else math.nan
+
+    f = 1.0 / (crossing(t[-k:], x[-k:]) - crossing(t[:k], x[:k]))
+    return f if math.isfinite(f) and abs(f / nominal_hz - 1.0) < 0.02 else nominal_hz
 
 
 def _rel(a: float, b: float) -> float:
@@ -592,6 +693,7 @@ class Engine:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         perf_clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.actuator = actuator
         self.daq = daq
@@ -604,6 +706,8 @@ class Engine:
         self._clock = clock
         self._wall = wall_clock
         self._perf = perf_clock
+        self._sleep = sleep
+        self._short_since: float | None = None
         self.summary = RunSummary()
         self._fitter: ThreadFitter | ProcessFitter | None = None
         # acquisition state
@@ -799,7 +903,15 @@ class Engine:
             self.summary.safe_state_confirmed = False
             self.summary.safe_state_errors.extend(errors)
         if self._spec is not None:
-            self._publish_fits(final=True)
+            # the rig is safe now; keep the fits of cycles already recorded (they take ms)
+            deadline = self._clock() + self.options.abort_fit_wait_s
+            while (self._fitter is not None and self._fitter.outstanding(self._spec.test_id)
+                   and self._clock() < deadline):
+                self._sleep(0.005)
+                with contextlib.suppress(Exception):
+                    self._publish_fits(final=True)
+            with contextlib.suppress(Exception):
+                self._publish_fits(final=True)
             self._publish_quietly("on_test_end", self._spec.test_id, False)
             self.summary.incomplete.append(self._spec.test_id)
             self._spec = None
@@ -913,6 +1025,7 @@ class Engine:
         self._start_stream()
 
     def _start_stream(self) -> None:
+        self._short_since = None
         self.daq.start()
         self._streaming = True
         self._t_daq = 0.0
@@ -1088,7 +1201,12 @@ class Engine:
         self._check_stop()
         if not self._streaming:
             raise _Stop("fault", "DAQ is not streaming", fatal=True)
+        if self._short_since is not None:  # the last read found little: let data gather
+            wait = self.options.min_block_s - (self._clock() - self._short_since)
+            if wait > 0:
+                self._sleep(wait)
         try:
+            t_read = self._clock()
             block = self.daq.read_block(max_frames=max_frames,
                                         timeout_s=self.options.daq_timeout_s)
         except DeviceTimeout as err:
@@ -1098,6 +1216,9 @@ class Engine:
             raise _Stop("fault", f"DAQ link lost: {err.problem}",
                         {"device": err.device, "error": "LinkError"}) from err
         n = len(block)
+        short = n < self.options.min_block_s * self._rate and (max_frames is None
+                                                                or n < max_frames)
+        self._short_since = t_read if short else None
         self._t_daq = float(block.t[-1]) + 1.0 / self._rate
         s = self.summary
         s.samples += n
@@ -1217,18 +1338,21 @@ class Engine:
             return
         spec = self._spec
         ready = self._perf()
-        kin = fourier_kinematics(t, x, self._freq)
-        i_arr = cyc["I"] if not np.all(np.isnan(cyc["I"])) else None
-        t_arr = cyc["T"] if not np.all(np.isnan(cyc["T"])) else None
-        rec = CycleRecord(spec.test_id, self._recorded, t, x, kin.v, kin.a, F, self._freq,
-                          self._current_a, i_arr, t_arr)
-        self._publish("on_cycle", rec)
-        self.summary.cycles += 1
+        freq = cycle_frequency(t, x, self._freq)
+        # the fit first (it runs in the worker while this thread goes on); its result is
+        # published by this thread, after the cycle
         k = max(1, round(len(t) / self.options.fit_points_per_cycle))
         assert self._fitter is not None
         self._fitter.submit(FitJob(spec.test_id, self._recorded, t[::k].copy(), x[::k].copy(),
-                                   F[::k].copy(), self._freq, ready))
+                                   F[::k].copy(), freq, ready))
+        kin = fourier_kinematics(t, x, freq)
+        i_arr = cyc["I"] if not np.all(np.isnan(cyc["I"])) else None
+        t_arr = cyc["T"] if not np.all(np.isnan(cyc["T"])) else None
+        rec = CycleRecord(spec.test_id, self._recorded, t, x, kin.v, kin.a, F, freq,
+                          self._current_a, i_arr, t_arr)
         self._recorded += 1
+        self._publish("on_cycle", rec)
+        self.summary.cycles += 1
 
 
 # ----------------------------------------------------------------------------- convenience

@@ -78,8 +78,9 @@ def register(sub: Any) -> None:
     p.add_argument("--on-trip", choices=("stop", "pause"), default="stop",
                    help="after a trip the rig is made safe; then stop the campaign (default) or "
                         "pause and ask whether to retry the test, skip it or stop")
-    p.add_argument("--fitter", choices=("thread", "process"), default="thread",
-                   help="run the on-line fitter in a worker thread (default) or process")
+    p.add_argument("--fitter", choices=("thread", "process"), default="process",
+                   help="run the on-line fitter in a worker process (default: its own core, "
+                        "lowest latency) or a thread (no start-up cost)")
     p.set_defaults(func=run)
 
 

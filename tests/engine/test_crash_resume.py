@@ -146,7 +146,7 @@ def test_sigkill_at_random_points_then_resume(server: ForkServer, tmp_path: Path
         "timeout_s = 0.5\n\n[actuator.fault", "timeout_s = 3.0\n\n[actuator.fault"))
     sim = tmp_path / "sim.toml"
     sim.write_text("seed = 1\n")
-    common = ["--plain", "--sim", str(sim), "--rig", str(rig)]
+    common = ["--plain", "--sim", str(sim), "--rig", str(rig), "--fitter", "thread"]
 
     def wait_for_log(log: Path, pid: int) -> float:
         t0 = time.monotonic()
