@@ -45,11 +45,11 @@ the test ends incomplete. With ``on_trip="pause"`` the engine then asks its oper
 retry the test, skip it or stop; otherwise (and always on Ctrl-C) the campaign ends. Every
 exit path, an unexpected exception included, runs the safe state in a ``finally``.
 
-Ctrl-C: while :meth:`Engine.run` runs in the main thread it installs a SIGINT handler that
-asks the engine to stop at the next block (a clean stop, not an exception in the middle of a
-driver transaction); a second Ctrl-C raises ``KeyboardInterrupt`` at once; SIGINT is held back
-while the safe state is being reached. A ``KeyboardInterrupt`` from anywhere (a sink, say) is
-handled like the first Ctrl-C.
+Ctrl-C: while :meth:`Engine.run` runs in the main thread it installs a SIGINT (and SIGTERM)
+handler that asks the engine to stop at the next block (a clean stop, not an exception in the
+middle of a driver transaction); a second one raises ``KeyboardInterrupt`` at once; both are
+held back while the safe state is being reached. A ``KeyboardInterrupt`` from anywhere (a
+sink, say) is handled like the first Ctrl-C.
 """
 
 from __future__ import annotations
@@ -858,10 +858,12 @@ class Engine:
             self._stop_requested = True
 
         old = signal.signal(signal.SIGINT, handler)
+        old_term = signal.signal(signal.SIGTERM, handler)
         try:
             yield
         finally:
             signal.signal(signal.SIGINT, old)
+            signal.signal(signal.SIGTERM, old_term)
 
     def _check_stop(self) -> None:
         if self._stop_requested:

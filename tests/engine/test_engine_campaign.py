@@ -11,6 +11,7 @@ from engine_helpers import campaign, run_on_sim
 
 from rig.log import open_log
 from sequences.campaign import CurrentStep
+from sequences.sequencer import PlanOptions
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -134,3 +135,14 @@ def test_a_current_step_test_records_the_step(tmp_path: Path) -> None:
         assert len(ceq) == len(cycles)
         assert ceq[0] < 0.8 * ceq[-1]
         assert 7000 < ceq[-1] < 10000
+
+
+def test_settle_timeout_records_anyway_with_an_event(tmp_path: Path) -> None:
+    camp = campaign(currents_A=[0.5], frequencies_Hz=[3.0], settle_cycles=1, record_cycles=2)
+    run = run_on_sim(tmp_path, camp, plan_options=PlanOptions(settle_tolerance=1e-9,
+                                                              settle_timeout_cycles=3))
+    assert run.summary.outcome == "completed"
+    (ev,) = run.recorder.events("settle_timeout")
+    assert ev.data["cycles"] == 4 and "recording anyway" in ev.message
+    assert run.recorder.events("steady") == []
+    assert run.summary.cycles == 2

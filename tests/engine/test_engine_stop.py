@@ -3,14 +3,16 @@ refusing a campaign before anything moves, and resuming what was left."""
 
 from __future__ import annotations
 
+import os
+import signal
 from pathlib import Path
 
 import pytest
 from engine_helpers import campaign, rig_config, run_on_sim
 
 from rig import wiring
-from rig.engine import EngineOptions, Pacer, run_campaign
-from rig.errors import LimitError
+from rig.engine import BackgroundSink, EngineOptions, Pacer, run_campaign
+from rig.errors import LimitError, LogError
 from rig.log import open_log
 from rig.records import CycleRecord, EventRecord
 from rig.sinks import BaseSink, LogSink
@@ -176,3 +178,48 @@ def test_campaign_outside_the_envelope_is_refused_before_anything_moves(tmp_path
             assert rig.supply.commands == []
             assert rig.daq.commands == []
             assert log.log.closed
+
+
+class BrokenLog(BaseSink):
+    """A log writer whose disk fails on the n-th cycle."""
+
+    def __init__(self, at_cycle: int) -> None:
+        self.at = at_cycle
+        self.seen = 0
+
+    def on_cycle(self, cycle: CycleRecord) -> None:
+        self.seen += 1
+        if self.seen == self.at:
+            raise LogError("run.h5: cannot write the journal (No space left on device)")
+
+
+def test_a_failing_background_log_stops_the_campaign_safely(tmp_path: Path) -> None:
+    camp = campaign()
+    run = run_on_sim(tmp_path, camp, extra_sinks=[BackgroundSink(BrokenLog(at_cycle=2))])
+    s = run.summary
+    assert s.outcome == "failed"
+    assert "No space left on device" in s.reason and "LogError" in s.reason
+    assert s.completed == [] and s.incomplete == [camp.tests()[0].test_id]
+    assert run.state.safe
+    with open_log(run.log_path) as r:  # the real log has the attempt and the reason
+        (att,) = r.attempts()
+        assert [e.kind for e in att.events()][-2:] == ["fault", "safe_state"]
+
+
+def test_sigterm_is_handled_like_ctrl_c(tmp_path: Path) -> None:
+    class Term(BaseSink):
+        def __init__(self) -> None:
+            self.n = 0
+
+        def on_cycle(self, cycle: CycleRecord) -> None:
+            self.n += 1
+            if self.n == 2:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    opts = EngineOptions(heartbeat_timeout_s=3.0, handle_sigint=True)
+    before = signal.getsignal(signal.SIGTERM)
+    run = run_on_sim(tmp_path, campaign(), options=opts, extra_sinks=[Term()])
+    assert run.summary.outcome == "interrupted"
+    assert run.summary.cycles == 2  # stopped at the next block, before another cycle
+    assert run.state.safe
+    assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
