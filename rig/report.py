@@ -61,6 +61,7 @@ from rig.analysis.pipeline import (
     prepare_test,
 )
 from rig.errors import AnalysisError, InputError, RecordingError
+from rig.live import FAULT_KINDS, TRIP_KINDS  # the event kinds the live view marks as trips
 from rig.log import ConfigSnapshot, TestView, open_log
 from rig.recording import Recording, read_recording, recording_paths
 from rig.records import EventRecord
@@ -93,8 +94,6 @@ MODEL_COLOR = {"bingham": "tab:blue", "biviscous": "tab:orange",
 PAPER_FREQUENCY_HZ = 2.0  # the paper's Figs. 2, 10-13 and Table 3 are at 2.00 Hz
 ZERO_FIELD_A = 0.01  # |I| below this is the zero-field (Newtonian) case
 CURRENT_TOL_A = 0.025  # a requested current matches a test within this
-TRIP_KINDS = ("trip", "interlock")
-FAULT_KINDS = ("fault",)
 
 # display scale and unit of each SI parameter unit in the figures
 _DISPLAY: dict[str, tuple[float, str]] = {
@@ -688,6 +687,8 @@ def _new_figure(w: float, h: float) -> Figure:
 def _style(ax: Axes) -> None:
     ax.grid(True, alpha=0.3)
     ax.tick_params(labelsize=10)
+    if ax.get_yscale() == "linear":
+        ax.ticklabel_format(axis="y", useOffset=False)
 
 
 class Writer:
@@ -775,7 +776,8 @@ def _series_axes(
 
 
 def _maybe_log(ax: Axes, values: Sequence[float]) -> None:
-    v = [x for x in values if math.isfinite(x) and x > 0]
+    """A log axis when every value is positive and they span more than a factor of 30."""
+    v = [x for x in values if math.isfinite(x)]
     if v and min(v) > 0 and max(v) / min(v) > 30:
         ax.set_yscale("log")
 
@@ -823,6 +825,7 @@ def figure_stiffness(series: Sequence[Series]) -> Figure:
         (a2, lambda t: t.linear.Kloss_N_m, "b) loss stiffness", "K''"),
     ):
         _series_axes(ax, series, get, 1e-3)
+        _maybe_log(ax, [v for s in series for t in s.tests if (v := get(t)) is not None])
         ax.set_ylabel(f"{sym} [kN/m]", fontsize=11)
         ax.set_title(title, fontsize=11, loc="left")
     _legend_below(fig, a1, "frequency")
@@ -1062,6 +1065,10 @@ def figure_temperature(
     ax.set_ylabel("damper temperature T [°C]", fontsize=11)
     ax.set_title(f"Temperature over the campaign ({source})", fontsize=12)
     _style(ax)
+    if len(mean):  # at least 1 degC of axis, so sensor noise does not look like drift
+        mid = 0.5 * (float(np.min(lo)) + float(np.max(hi)))
+        half = max(0.5, 0.55 * (float(np.max(hi)) - float(np.min(lo))))
+        ax.set_ylim(mid - half, mid + half)
     return fig
 
 
