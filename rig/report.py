@@ -130,6 +130,7 @@ class LoggedTest:
     crc_errors: int
     temperature_c: tuple[float, float, float] | None  # mean, min, max over the raw samples
     n_events: int
+    online_ceq: float | None = None  # mean Ceq of the on-line per-cycle fits in the log
 
 
 @dataclass(frozen=True)
@@ -175,12 +176,15 @@ def _logged(view: TestView) -> LoggedTest:
         temp = (float(np.nanmean(raw.T_C)), float(np.nanmin(raw.T_C)), float(np.nanmax(raw.T_C)))
     blocks = view.blocks()
     sp = view.setpoint
+    fits = view.fits()
+    ceqs = [f.Ceq_Ns_m for f in fits if math.isfinite(f.Ceq_Ns_m)]
     return LoggedTest(
         test_id=view.test_id, status=view.status, attempt=view.attempt, current_a=sp.current_a,
         frequency_hz=sp.frequency_hz, amplitude_m=sp.amplitude_m, n_samples=len(raw),
-        n_cycles=len(view.cycles()), n_fits=len(view.fits()),
+        n_cycles=len(view.cycles()), n_fits=len(fits),
         lost_frames=int(np.sum(blocks.lost_frames)), crc_errors=int(np.sum(blocks.crc_errors)),
         temperature_c=temp, n_events=len(view.events()),
+        online_ceq=statistics.fmean(ceqs) if ceqs else None,
     )
 
 
@@ -1758,8 +1762,14 @@ class _Context:
                f"{len(rec.tests)} complete test(s), {len(rec.incomplete)} incomplete or discarded "
                "attempt(s).")
         if cfg.meta:
-            d.table(("key", "value"), [(str(k), json.dumps(v) if not isinstance(v, str) else v)
-                                       for k, v in cfg.meta.items()], "Campaign metadata")
+            text = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in cfg.meta.items()}
+            long = {k for k, v in text.items() if len(v) > 100}
+            d.table(("key", "value"), [(k, "(below)" if k in long else v)
+                                       for k, v in text.items()], "Campaign metadata")
+            for k in sorted(long):
+                v = cfg.meta[k]
+                d.para(f"**{k}**")
+                d.pre(json.dumps(v, indent=1) if not isinstance(v, str) else v)
         d.heading("Campaign config")
         if cfg.campaign_config.strip():
             d.pre(cfg.campaign_config)
@@ -1778,14 +1788,18 @@ class _Context:
                 return ("-", "-", "-")
             return tuple(num(v, 4) for v in lt.temperature_c)  # type: ignore[return-value]
 
+        offline = {t.source.rsplit(":", 1)[-1]: t.linear.Ceq_Ns_m for t in self.tests}
         d.table(("test", "status", "attempt", "I set [A]", "f set [Hz]", "X set [mm]",
                  "samples", "cycles", "fits", "events", "lost frames", "CRC errors",
-                 "T mean [°C]", "T min [°C]", "T max [°C]"),
+                 "T mean [°C]", "T min [°C]", "T max [°C]", "on-line Ceq [N s/m]",
+                 "report Ceq [N s/m]"),
                 [(lt.test_id, lt.status, str(lt.attempt), num(lt.current_a), num(lt.frequency_hz),
                   num(1e3 * lt.amplitude_m, 5), str(lt.n_samples), str(lt.n_cycles),
                   str(lt.n_fits), str(lt.n_events), str(lt.lost_frames), str(lt.crc_errors),
-                  *temp_cells(lt)) for lt in all_tests],
-                "Logged tests (complete first, then incomplete attempts)")
+                  *temp_cells(lt), num(lt.online_ceq), num(offline.get(lt.test_id)))
+                 for lt in all_tests],
+                "Logged tests (complete first, then incomplete attempts); on-line Ceq is the "
+                "mean of the per-cycle fits the campaign logged, report Ceq the report's own")
         lost = sum(lt.lost_frames for lt in all_tests)
         crc = sum(lt.crc_errors for lt in all_tests)
         trips = [e for e in rec.events if e.kind in TRIP_KINDS]

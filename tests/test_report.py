@@ -301,7 +301,7 @@ def test_unknown_currents_and_no_validation_are_named(campaign: dict[str, Path])
         assert r["I [A]"] == "-" and r["Ceq [N s/m]"] == full[r["test"]]["Ceq [N s/m]"]
 
 
-def test_single_frequency_and_absent_currents(campaign: dict[str, Path]) -> None:
+def test_single_frequency_absent_currents_and_force(campaign: dict[str, Path]) -> None:
     root = campaign["root"]
     single = root / "single"
     single.mkdir()
@@ -319,6 +319,18 @@ def test_single_frequency_and_absent_currents(campaign: dict[str, Path]) -> None
     assert (out / "fig03_ceq.png").exists() and not (out / "fig17_nvep_prediction.png").exists()
     # the chosen current 1.0 A is drawn alone in Fig. 2
     assert "at 2.00 Hz for 1.00 A." in md
+    # --force replaces this report: figures it no longer draws go, files of the user stay
+    assert (out / "fig13_nvep_reconstruction.png").exists()
+    (out / "notes.txt").write_text("mine")
+    assert rig("report", str(single), "--models", "bingham", "--out", str(out), "--force",
+               "--timing-repeats", "1", "--quiet") == 0
+    assert not (out / "fig13_nvep_reconstruction.png").exists()
+    assert not (out / "fig09_nvep_parameters.png").exists()
+    assert (out / "fig10_bingham_reconstruction.png").exists()
+    assert (out / "notes.txt").read_text() == "mine"
+    man: dict[str, Any] = json.loads((out / "report.json").read_text())
+    assert man["models"] == ["bingham"] and "notes.txt" not in man["files"]
+    assert set(man["files"]) == {p.name for p in out.iterdir()} - {"notes.txt"}
 
 
 # ----------------------------------------------------------------------------- a campaign log
@@ -384,6 +396,10 @@ def test_campaign_log_report_has_the_campaign_record(campaign: dict[str, Path]) 
     assert all(24.0 < float(r["T mean [°C]"]) < 26.0 for n, r in tests.items()
                if n != "I1.50A_f3.00Hz")
     assert (out / "campaign_temperature.png").exists()
+    ceq = {r["test"]: r["Ceq [N s/m]"] for r in table(md, "Tests:")}
+    for name, r in tests.items():  # no on-line fits were logged; the report's own Ceq is shown
+        assert r["on-line Ceq [N s/m]"] == "-"
+        assert r["report Ceq [N s/m]"] == ceq.get(name, "-")
     meta = {r["key"]: r["value"] for r in table(md, "Campaign metadata")}
     assert meta == {"operator": "pytest"}
     # the log holds the same samples as the files: the same numbers
@@ -429,25 +445,3 @@ def test_user_mistakes_get_one_line_and_nothing_is_overwritten(
     (root / "afile").write_text("x")
     e = err(str(campaign["ident"]), "--out", str(root / "afile"))
     assert "exists and is not a folder" in e
-
-
-def test_force_replaces_the_previous_report_and_leaves_other_files(
-    campaign: dict[str, Path],
-) -> None:
-    root = campaign["root"]
-    out = root / "rep-force"
-    single = root / "single-force"
-    single.mkdir()
-    for f in sorted(campaign["ident"].glob("*_f2.00Hz.csv")):
-        shutil.copy(f, single)
-    assert rig("report", str(single), "--models", "bingham,biviscous", "--out", str(out),
-               "--timing-repeats", "1", "--quiet") == 0
-    assert (out / "fig11_biviscous_reconstruction.png").exists()
-    (out / "notes.txt").write_text("mine")
-    assert rig("report", str(single), "--models", "bingham", "--out", str(out), "--force",
-               "--timing-repeats", "1", "--quiet") == 0
-    assert not (out / "fig11_biviscous_reconstruction.png").exists()  # stale figure removed
-    assert (out / "fig10_bingham_reconstruction.png").exists()
-    assert (out / "notes.txt").read_text() == "mine"
-    man: dict[str, Any] = json.loads((out / "report.json").read_text())
-    assert man["models"] == ["bingham"] and "notes.txt" not in man["files"]
