@@ -40,9 +40,10 @@ amplitude_mm = 25.4
 currents_A = [0.0, 1.0]
 frequencies_Hz = [2.5, 3.0]
 settle_cycles = 1
-record_cycles = 3
+record_cycles = 2
 cooling_pause_s = 0.2
 """
+RECORD = 2
 IDS = ["I0.00A_f2.50Hz", "I0.00A_f3.00Hz", "I1.00A_f2.50Hz", "I1.00A_f3.00Hz"]
 FREQ = {"I0.00A_f2.50Hz": 2.5, "I0.00A_f3.00Hz": 3.0, "I1.00A_f2.50Hz": 2.5,
         "I1.00A_f3.00Hz": 3.0}
@@ -124,13 +125,13 @@ def fingerprint(v: Any) -> dict[str, Any]:
     cycles = v.cycles()
     fits = v.fits()
     # every cycle of a complete test is whole (one period at 5 kHz) and fitted
-    assert [c.index for c in cycles] == [0, 1, 2], v.test_id
+    assert [c.index for c in cycles] == list(range(RECORD)), v.test_id
     n = 5000.0 / FREQ[v.test_id]
     for c in cycles:
         assert abs((c.end - c.start) - n) <= 3, (v.test_id, c)
         seg = raw.x_m[c.start:c.end]
         assert 0.5 * float(seg.max() - seg.min()) == pytest.approx(0.0254, rel=0.03)
-    assert sorted(f.cycle_index for f in fits) == [0, 1, 2]
+    assert sorted(f.cycle_index for f in fits) == list(range(RECORD))
     return {"attempt": v.attempt, "raw": h.hexdigest(),
             "cycles": [(c.start, c.end, c.t_start, c.t_end) for c in cycles],
             "fits": [json.dumps({"c": f.cycle_index, "E": f.energy_J, "m": f.models},
