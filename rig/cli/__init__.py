@@ -21,6 +21,7 @@ COMMANDS: tuple[str, ...] = (
     "rig.cli.run",
     "rig.cli.report",
     "sim.cli",
+    "rig.cli.diagnose",
 )
 
 

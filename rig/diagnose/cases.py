@@ -28,6 +28,7 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from rig.analysis.fitting import FitData, FitResult, ceq_weights, fit_model
+from rig.analysis.models import Motion
 from rig.analysis.pipeline import TestAnalysis, prepare_test
 from rig.analysis.signal import fourier_kinematics
 from rig.errors import InputError, RecordingError
@@ -54,7 +55,8 @@ class Case:
     v: Array
     a: Array
     F: Array
-    Fdot: Array
+    Fdot: Array  # dF/dt over ~4 ms (the low-pass inversion)
+    Fdot_smooth: Array  # dF/dt over ~8 ms (the compliance's rod velocity: noise matters more)
     fmax: float
     coef: Array  # Fourier coefficients of x about mid-stroke: [c, drift, a1, b1, a2, b2, ...]
     t_mid: float
@@ -135,10 +137,10 @@ def series(coef: Array, t: Array, t_mid: float, omega: float) -> tuple[Array, Ar
     return x, v, a
 
 
-def force_derivative(t: Array, F: Array) -> Array:
-    """dF/dt by a cubic Savitzky-Golay filter over about 4 ms (at least 5 samples)."""
+def force_derivative(t: Array, F: Array, span_s: float = 0.004) -> Array:
+    """dF/dt by a cubic Savitzky-Golay filter over about ``span_s`` (at least 5 samples)."""
     dt = float(np.median(np.diff(t)))
-    w = max(5, round(0.004 / dt) | 1)
+    w = max(5, round(span_s / dt) | 1)
     if w > len(F):
         w = len(F) if len(F) % 2 else len(F) - 1
     if w < 5:
@@ -184,15 +186,23 @@ def make_case(rec: Recording) -> Case:
     win = test.window
     sl = slice(win.start, win.stop)
     m = test.motion
+    kind = "steady"
+    I_all = rec.I
+    if rec.metadata.get("kind") == "current_step" or (
+            I_all is not None and float(np.ptp(I_all[:win.stop])) > STEP_CURRENT_A):
+        kind = "step"
+        spc = 1.0 / (test.frequency_hz * float(np.median(np.diff(rec.t))))
+        if 0 < win.start <= spc + 2:
+            # a step recorded from the switch: the steady window starts at the first whole
+            # cycle and would miss the transient, which is the point of the test
+            sl = slice(0, win.stop)
+            k0 = fourier_kinematics(rec.t[sl], rec.x[sl], test.frequency_hz)
+            xm = float(k0.coef[0])
+            m = Motion(rec.t[sl], k0.x - xm, k0.v, k0.a)
     kin = fourier_kinematics(m.t, m.x, test.frequency_hz)
     t_mid = float(m.t.mean())
-    F = np.ascontiguousarray(test.F, dtype=float)
+    F = np.ascontiguousarray(rec.F[sl], dtype=float)
     current_t = None if rec.I is None else np.asarray(rec.I[sl], dtype=float)
-    kind = "steady"
-    if current_t is not None and float(np.ptp(current_t)) > STEP_CURRENT_A:
-        kind = "step"
-    if rec.metadata.get("kind") == "current_step":
-        kind = "step"
     heat, unit = _heat(rec, sl, m.t, F, m.v)
     X0 = test.linear.amplitude_m
     data = FitData.build(m, F, test.frequency_hz, X0)
@@ -207,7 +217,8 @@ def make_case(rec: Recording) -> Case:
         source=rec.source, kind=kind, frequency_hz=test.frequency_hz, current_a=test.current_a,
         amplitude_m=test.amplitude_m, run_index=run, t=np.ascontiguousarray(m.t),
         x=np.ascontiguousarray(m.x), v=np.ascontiguousarray(m.v), a=np.ascontiguousarray(m.a),
-        F=F, Fdot=force_derivative(m.t, F), fmax=float(np.max(np.abs(F))), coef=kin.coef,
+        F=F, Fdot=force_derivative(m.t, F), Fdot_smooth=force_derivative(m.t, F, 0.008),
+        fmax=float(np.max(np.abs(F))), coef=kin.coef,
         t_mid=t_mid, heat=heat, heat_unit=unit, current_t=current_t, ceq_w=w, Ceq=float(w @ F),
         noise_n=noise, analysis=test, q0=nvep_coordinates(base), lower=lower, upper=upper,
         baseline=base, metadata=dict(rec.metadata),

@@ -334,7 +334,7 @@ def _quad_forms(
     H = np.zeros((n, k, k))
     for t, (case, q) in enumerate(zip(ctx.cases, ctx.q, strict=True)):
         idx = np.arange(case.n)
-        vw = M.view(case, ctx.effects)
+        vw = M.view(case, ctx.effects, None, q)
         rows = np.ones(len(vw.x), dtype=bool)
         if vw.pick is not None:
             rows[:] = False
@@ -602,6 +602,34 @@ def refine_grid(
     return merged
 
 
+def pattern_search(
+    ctx: Context, name: str, gp: GridProfile, steps: Mapping[str, float],
+    log_scale: Mapping[str, bool], skip: Callable[[int, dict[str, float]], bool] | None = None,
+    halvings: int = 4,
+) -> GridProfile:
+    """Compass search from the best grid point over correlated parameters (all points kept)."""
+    w = np.ones(len(ctx.cases))
+    j, best = gp.best(ctx.null, w, ctx.neff)
+    cur = dict(gp.points[j])
+    st = dict(steps)
+    for _ in range(halvings):
+        moved = True
+        while moved:
+            moved = False
+            for key in st:
+                for sgn in (1.0, -1.0):
+                    p = dict(cur)
+                    p[key] = (cur[key] * math.exp(sgn * st[key]) if log_scale[key]
+                              else cur[key] + sgn * st[key])
+                    ex = grid_profile(ctx, name, [p], skip)
+                    gp = GridProfile(gp.points + ex.points, np.hstack([gp.C, ex.C]))
+                    sc = _score(ex.C[:, 0], ctx.null, w, ctx.neff)
+                    if sc < best - 1e-9 * abs(best):
+                        best, cur, moved = sc, p, True
+        st = {k: v / 2.0 for k, v in st.items()}
+    return gp
+
+
 class SensorDelay(Candidate):
     """The force channel lags the LVDT: a pure delay ``d`` or a first-order low-pass ``tau``."""
 
@@ -708,7 +736,7 @@ class Cavitation(Candidate):
     k = 3  # cap, its slope along the stroke, and the stroke
     summary = "the force flattening at a cap on one stroke only, in the high-force tests"
     LEVELS = (0.98, 0.94, 0.9, 0.85, 0.8, 0.73, 0.65)
-    KAPPAS = (-6.0, 0.0, 6.0)
+    KAPPAS = (-8.0, -5.0, -2.0, 0.0, 2.0, 4.0, 6.0, 9.0)
 
     def profile(self, ctx: Context) -> Profile:
         """For each stroke and slope a grid of caps below the largest force on that stroke."""
@@ -721,16 +749,17 @@ class Cavitation(Candidate):
             top = float(peaks[side].max())
             if top <= 0:
                 continue
-            for kappa in self.KAPPAS:
-                pts = [{"cap": lv * top, "kappa": kappa, "side": side} for lv in self.LEVELS]
+            pts = [{"cap": lv * top, "kappa": kappa, "side": side}
+                   for kappa in self.KAPPAS for lv in self.LEVELS]
 
-                def skip(t: int, p: dict[str, float], side: float = side) -> bool:
-                    lowest = p["cap"] * max(1.0 - abs(p["kappa"]) * xmax[t], 0.05) ** 1.4
-                    return bool(peaks[side][t] < lowest - 4.0 * M.CAVITATION_SOFTNESS_N)
+            def skip(t: int, p: dict[str, float], side: float = side) -> bool:
+                lowest = p["cap"] * max(1.0 + abs(p["kappa"]) * xmax[t], 0.05) ** -1.4
+                return bool(peaks[side][t] < lowest - 4.0 * M.CAVITATION_SOFTNESS_N)
 
-                gp = grid_profile(ctx, self.name, pts, skip)
-                opts.append(refine_grid(ctx, self.name, gp, "cap", True, skip))
-                labels.append(f"{'compression' if side > 0 else 'rebound'}, kappa={kappa:g}/m")
+            gp = grid_profile(ctx, self.name, pts, skip)
+            opts.append(pattern_search(ctx, self.name, gp, {"cap": 0.04, "kappa": 1.5},
+                                       {"cap": True, "kappa": False}, skip))
+            labels.append("compression" if side > 0 else "rebound")
         return grid_result(ctx, opts, labels)
 
     def bound_problem(self, p: Mapping[str, float]) -> str | None:

@@ -37,6 +37,7 @@ from numba import njit
 
 from rig.analysis import kernels
 from rig.diagnose.cases import Case
+from rig.diagnose.rod import MAX_STEP_S, loose_rod
 
 Array = np.ndarray
 Effects = Mapping[str, Mapping[str, float]]
@@ -123,32 +124,6 @@ def nvep_columns(q: Array, x: Array, v: Array) -> Array:
     return np.column_stack([sve * x, sve * v, svi * v, np.tanh(v / (4.0 * ec)), np.ones_like(v)])
 
 
-@njit(cache=True)
-def backlash_side(x: Array, F: Array, b: float, h: float) -> Array:  # pragma: no cover
-    """Contact side of a link with freeplay ``b``: +1, -1, or 0 while the gap is open.
-
-    The gap opens when the link force (offset removed) falls to within ``h`` of zero on the
-    loaded side, and closes on the other side once the actuator has travelled ``b`` from
-    there. Two passes over a periodic record.
-    """
-    n = x.shape[0]
-    out = np.zeros(n)
-    s = 1.0 if F[0] >= 0.0 else -1.0
-    open_ = False
-    xc = 0.0
-    for _ in range(2):
-        for i in range(n):
-            if open_:
-                if abs(x[i] - xc) >= b:
-                    open_ = False
-                    s = -s
-            elif s * F[i] < h:
-                open_ = True
-                xc = x[i]
-            out[i] = 0.0 if open_ else s
-    return out
-
-
 @dataclass
 class View:
     """What the NVEP part of the model sees in one test under a set of effects.
@@ -185,12 +160,29 @@ def cavitation_cap(x: Array, cap: float, kappa: float) -> Array:
     return cap * np.maximum(1.0 - kappa * x, 0.05) ** -1.4
 
 
-def view(case: Case, eff: Effects, idx: Array | None = None) -> View:
-    """Apply the effects' kinematic and additive parts to one test (at samples ``idx``)."""
+def rod_extras(eff: Effects) -> Array:
+    """The additive rod forces' parameters for :mod:`rig.diagnose.rod`: (k, k2, Fs, vs)."""
+    return np.array([_get(eff, "accumulator", "k"), _get(eff, "accumulator", "k2"),
+                     _get(eff, "friction", "Fs"), max(_get(eff, "friction", "vs", 1e-3), 1e-7)])
+
+
+def needs_rod(eff: Effects) -> bool:
+    """Whether the rod's motion depends on the damper force (a backlash)."""
+    return _get(eff, "backlash", "b") > 0.0
+
+
+def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = None) -> View:
+    """Apply the effects' kinematic and additive parts to one test (at samples ``idx``).
+
+    ``q`` (default: the test's baseline) is the NVEP the rod's force balance uses when a
+    compliance or a backlash is in the model.
+    """
     d = _get(eff, "sensor_delay", "d")
     tau = _get(eff, "sensor_delay", "tau")
     b = _get(eff, "backlash", "b")
-    full = tau > 0.0 or b > 0.0  # these need every sample (a filter, a play operator)
+    c = _get(eff, "compliance", "c")
+    rod = b > 0.0
+    full = tau > 0.0 or rod  # these need every sample (a filter, the rod's dynamics)
     sel = None if full else idx
     if d > 0.0:
         x, v, a = case.kinematics_at(d, sel)
@@ -201,19 +193,18 @@ def view(case: Case, eff: Effects, idx: Array | None = None) -> View:
     F = case.F if sel is None else case.F[sel]
     Fdot = case.Fdot if sel is None else case.Fdot[sel]
     yF = F + tau * Fdot if tau > 0.0 else F
-    c = _get(eff, "compliance", "c")
     if c > 0.0:
+        # the rod lags the actuator by the spring's deflection under the measured link force
         x = x - c * (yF - float(np.mean(case.F)))
-        v = v - c * Fdot
+        v = v - c * (case.Fdot_smooth if sel is None else case.Fdot_smooth[sel])
     contact = None
-    if b > 0.0:
-        F0 = float(case.q0[7])
-        side = backlash_side(np.ascontiguousarray(x), np.ascontiguousarray(yF - F0), b,
-                             3.0 * case.noise_n)
+    if rod:
+        qq = case.q0 if q is None else q
+        xd, vd, side = loose_rod(np.ascontiguousarray(x), np.ascontiguousarray(v), case.dt, qq,
+                                 rod_extras(eff), b, MAX_STEP_S)
         contact = side != 0.0
-        x = x - 0.5 * b * side
-        v = np.where(contact, v, 0.0)
         a = np.where(contact, a, 0.0)
+        x, v = xd, vd
     add = np.zeros_like(x)
     if "accumulator" in eff:
         add = add + _get(eff, "accumulator", "k") * x + _get(eff, "accumulator", "k2") * x * x
@@ -271,19 +262,27 @@ def predict(case: Case, vw: View, q: Array) -> Array:
 # effect widened them), a shifted yield velocity
 _START_STEPS = np.array([(1.0, 1.0, 0.35), (1.0, 1.0, 0.6), (1.0, 0.5, 0.5), (1.0, 0.5, 1.0),
                          (0.8, 1.0, 1.0), (1.25, 1.0, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 1.8)])
+# and a global grid relative to the peak velocity, as ``rig fit`` starts NVEP
+_START_GLOBAL = np.array([(fy, ey, ec) for fy in (0.04, 0.08, 0.16) for ey in (0.005, 0.012, 0.04)
+                          for ec in (0.003, 0.008, 0.02, 0.06)])
 
 
-def _starts(x: Array, v: Array, y: Array, q: Array) -> Array:
-    """Best of a few shape-parameter restarts around q, on the projected cost."""
+def _starts(x: Array, v: Array, y: Array, q: Array) -> list[Array]:
+    """Shape-parameter restarts (local and global) that beat q's shape on the projected cost."""
     vmax = float(np.max(np.abs(v))) or 1.0
     base = np.exp(q[4:7])
-    phis = base[None, :] * _START_STEPS
+    phis = np.vstack([base[None, :], base[None, :] * _START_STEPS, _START_GLOBAL * vmax])
     phis[:, 0] = np.minimum(phis[:, 0], 0.95 * vmax)
-    sl = slice(None, None, max(1, len(x) // 400))
+    sl = slice(None, None, max(1, len(x) // 250))
     xs, vs, ys = (np.ascontiguousarray(a[sl]) for a in (x, v, y))
     costs, th = kernels.nvep_projected(xs, vs, ys, phis, True)
-    k = int(np.argmin(costs))
-    return np.concatenate([th[k, :4], np.log(phis[k]), th[k, 4:5]])
+    out = []
+    nloc = 1 + len(_START_STEPS)
+    for part in (slice(1, nloc), slice(nloc, len(phis))):
+        k = part.start + int(np.argmin(costs[part]))
+        if costs[k] < costs[0] * (1.0 - 1e-9):
+            out.append(np.concatenate([th[k, :4], np.log(phis[k]), th[k, 4:5]]))
+    return out
 
 
 def fit_nvep(
@@ -315,7 +314,7 @@ def fit_nvep(
         y = np.ascontiguousarray(target(vw, best_q if r else q)[sel])
         starts = [best_q if r else q]
         if restart and r == 0:
-            starts.append(np.clip(_starts(x, v, y, q), case.lower, case.upper))
+            starts += [np.clip(s, case.lower, case.upper) for s in _starts(x, v, y, q)]
         best_c = math.inf
         for q_start in starts:
             qn, cost, _nfev, _conv = kernels.nvep_lm(x, v, y, q_start, case.lower, case.upper,
@@ -350,10 +349,19 @@ def evaluate(
     """Refit the per-test NVEP under ``eff`` and score the prediction.
 
     With ``idx`` (sample indices) the fit and the cost use those samples only: the profiles
-    over shared parameters run on a decimated test. ``Fhat`` covers the same samples.
+    over shared parameters run on part of a test. ``Fhat`` covers the same samples. When the
+    rod's motion depends on the damper force (compliance, backlash) the kinematics and the fit
+    are iterated to a fixed point.
     """
-    vw = view(case, eff, idx)
-    q = fit_nvep(case, vw, q0, iters, max_iter, restart=restart)
+    q = q0
+    rounds = 3 if needs_rod(eff) else 1
+    # a profile (idx given) compares costs between nearby points: a looser tolerance will do
+    tol = 1e-7 if idx is not None else 1e-9
+    mi = min(max_iter, 20) if idx is not None else max_iter
+    for r in range(rounds):
+        vw = view(case, eff, idx, q)
+        q = fit_nvep(case, vw, q, iters, mi, tol, restart=restart and r == 0)
+    vw = view(case, eff, idx, q) if rounds > 1 else vw
     Fhat = predict(case, vw, q)
     if vw.pick is not None:
         Fhat = Fhat[vw.pick]

@@ -1,0 +1,270 @@
+"""``rig diagnose`` output: the JSON report, a Markdown summary and PNG figures.
+
+``--report DIR`` writes
+
+* ``summary.md``: baseline, effects (parameters, evidence, errors), final, not identifiable;
+* ``residual_phase.png``: the residual's RMS over the cycle phase (bins of the phase angle of
+  the displacement), before and after, one line per current level;
+* ``residual_harmonics.png``: the residual energy by harmonic class, before and after;
+* ``loops.png``: force against displacement and against velocity for representative tests
+  (lowest, middle and highest current at the middle frequency), measured, baseline and final;
+* ``steps.png``: the current-step tests (when there are any), measured, baseline and final.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rig.diagnose.run import Diagnosis
+from rig.errors import InputError
+
+Array = np.ndarray
+
+
+def json_safe(obj: Any) -> Any:
+    """JSON has no NaN, inf or numpy scalars: map them."""
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [json_safe(v) for v in obj.tolist()]
+    return str(obj)
+
+
+def write_text(path: str | Path, text: str, force: bool) -> None:
+    """Write a file atomically; refuse to overwrite unless ``force``."""
+    p = Path(path)
+    if p.exists() and not force:
+        raise InputError(f"{path}: already exists (use --force to overwrite)")
+    tmp = p.with_name(p.name + ".tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, p)
+    except OSError as err:
+        raise InputError(f"{path}: cannot be written ({err.strerror})") from None
+
+
+def json_text(d: Diagnosis) -> str:
+    """The JSON report."""
+    return json.dumps(json_safe(d.to_json()), indent=2) + "\n"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.2f} %"
+
+
+def _params(p: dict[str, Any]) -> str:
+    parts = []
+    for k, v in p.items():
+        parts.append(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}")
+    return ", ".join(parts)
+
+
+def markdown(d: Diagnosis, command: str = "") -> str:
+    """A short Markdown summary."""
+    b, f = d.baseline, d.final
+    lines = ["# rig diagnose", ""]
+    if command:
+        lines += [f"`{command}`", ""]
+    lines += [
+        f"Tests: {b['tests']} ({b['steady_tests']} steady, {b['step_tests']} current steps).",
+        "",
+        "| model | force error (eq 27) | validation force error | validation prediction |",
+        "|---|---|---|---|",
+        f"| baseline: {b['model']} | {_pct(b['force_error'])} | "
+        f"{_pct(b['validation_force_error'])} | {_pct(b['validation_prediction_error'])} |",
+    ]
+    for e in d.effects:
+        lines.append(f"| + {e['name']} | {_pct(e['force_error'])} | "
+                     f"{_pct(e['validation_force_error'])} | "
+                     f"{_pct(e.get('validation_prediction_error'))} |")
+    lines += [f"| final | {_pct(f['force_error'])} | {_pct(f['validation_force_error'])} | "
+              f"{_pct(f['validation_prediction_error'])} |", ""]
+    if d.located:
+        lines += ["## Where the baseline misses", "", d.located.get("summary", ""), ""]
+    lines += ["## Effects found", ""]
+    if not d.effects:
+        lines += ["None: no candidate met every criterion (information criterion on effective "
+                  "samples, held-out tests, bounds, bootstrap stability).", ""]
+    for e in d.effects:
+        ev = e["evidence"]
+        lines.append(f"* **{e['name']}**: {_params(e['parameters'])}. "
+                     f"dBIC {ev.get('delta_bic', float('nan')):.1f} on "
+                     f"{ev.get('effective_samples', float('nan')):.0f} effective samples.")
+        where = e.get("where", {})
+        if where.get("summary"):
+            lines.append(f"  Acts: {where['summary']}")
+        boot = ev.get("bootstrap", {})
+        for k, iv in boot.get("interval_90", {}).items():
+            lines.append(f"  Bootstrap 90 % interval of {k}: {iv[0]:.4g} to {iv[1]:.4g}.")
+    lines.append("")
+    if d.not_identifiable:
+        lines += ["## Not identifiable from these data", ""]
+        for n in d.not_identifiable:
+            lines.append(f"* {n['effect']}: {n['reason']}")
+        lines.append("")
+    if d.rejected:
+        lines += ["## Tried and rejected", ""]
+        for r in d.rejected:
+            lines.append(f"* {r['name']} ({_params(r['parameters'])}): {'; '.join(r['reasons'])}")
+        lines.append("")
+    if d.located_after:
+        lines += ["## What is left", "", d.located_after.get("summary", ""), ""]
+    return "\n".join(lines)
+
+
+def _phase_bins(d: Diagnosis, after: bool, nb: int = 36) -> dict[float, Array]:
+    st = d.end if after else d.start
+    out: dict[float, list[Array]] = {}
+    if st is None:
+        return {}
+    for c, e in zip(st.cases, st.evals, strict=True):
+        r = c.F - e.Fhat
+        w = c.omega
+        th = np.mod(np.arctan2(-c.v / w, c.x), 2 * math.pi)
+        idx = np.minimum((th / (2 * math.pi) * nb).astype(int), nb - 1)
+        e2 = np.bincount(idx, weights=r * r, minlength=nb)
+        cnt = np.maximum(np.bincount(idx, minlength=nb), 1)
+        out.setdefault(round(abs(c.current_a or 0.0), 2), []).append(np.sqrt(e2 / cnt))
+    return {k: np.mean(v, axis=0) for k, v in out.items()}
+
+
+def figures(d: Diagnosis, out: Path) -> list[str]:
+    """Write the PNG figures; returns their file names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    if d.start is not None and d.start.cases:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+        for ax, after, title in ((axes[0], False, "baseline"), (axes[1], True, "final model")):
+            for cur, rms in sorted(_phase_bins(d, after).items()):
+                ph = (np.arange(len(rms)) + 0.5) * 360 / len(rms)
+                ax.plot(ph, rms, label=f"{cur:g} A")
+            ax.set_title(f"residual RMS over the cycle: {title}")
+            ax.set_xlabel("phase of the displacement [deg] (0: top of the stroke)")
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("RMS residual [N]")
+        axes[1].legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "residual_phase.png", dpi=110)
+        plt.close(fig)
+        names.append("residual_phase.png")
+        keys = ["offset", "fundamental_x", "fundamental_v", "even", "odd_higher", "unstructured"]
+        fig, ax = plt.subplots(figsize=(8, 4))
+        xs = np.arange(len(keys))
+        for k, (loc, lab) in enumerate(((d.located, "baseline"), (d.located_after, "final"))):
+            if not loc:
+                continue
+            e = loc["energy_N2"]
+            ax.bar(xs + 0.4 * k - 0.2, [loc["harmonic"][q] * e for q in keys], 0.4, label=lab)
+        ax.set_xticks(xs, ["offset", "1st, x", "1st, v", "even", "odd >= 3", "none"])
+        ax.set_yscale("log")
+        ax.set_ylabel("residual energy [N^2]")
+        ax.set_title("residual by harmonic")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "residual_harmonics.png", dpi=110)
+        plt.close(fig)
+        names.append("residual_harmonics.png")
+        # representative loops
+        cases = d.start.cases
+        fs = sorted({round(c.frequency_hz, 2) for c in cases})
+        fmid = fs[len(fs) // 2]
+        at = [i for i, c in enumerate(cases) if round(c.frequency_hz, 2) == fmid]
+        at.sort(key=lambda i: cases[i].current_a or 0.0)
+        pick = sorted({at[0], at[len(at) // 2], at[-1]}) if at else []
+        if pick and d.end is not None:
+            fig, axes = plt.subplots(2, len(pick), figsize=(4 * len(pick), 7), squeeze=False)
+            for j, i in enumerate(pick):
+                c = cases[i]
+                for row, xk, lab in ((0, c.x * 1e3, "x [mm]"), (1, c.v, "v [m/s]")):
+                    ax = axes[row][j]
+                    ax.plot(xk, c.F, ".", ms=1.5, color="0.5", label="recording")
+                    ax.plot(xk, d.start.evals[i].Fhat, "-", lw=0.8, label="baseline")
+                    ax.plot(xk, d.end.evals[i].Fhat, "-", lw=0.8, label="final")
+                    ax.set_xlabel(lab)
+                    ax.grid(alpha=0.3)
+                axes[0][j].set_title(f"{abs(c.current_a or 0.0):.2f} A, {c.frequency_hz:.3g} Hz")
+            axes[0][0].set_ylabel("F [N]")
+            axes[1][0].set_ylabel("F [N]")
+            axes[0][0].legend(fontsize=8)
+            fig.tight_layout()
+            fig.savefig(out / "loops.png", dpi=110)
+            plt.close(fig)
+            names.append("loops.png")
+    if d.step_cases:
+        fig, axes = plt.subplots(len(d.step_cases), 1, figsize=(9, 3 * len(d.step_cases)),
+                                 squeeze=False)
+        for k, c in enumerate(d.step_cases):
+            ax = axes[k][0]
+            n = min(c.n, int(0.3 / c.dt))
+            ax.plot(c.t[:n], c.F[:n], ".", ms=2, color="0.5", label="recording")
+            if k < len(d.step_before):
+                ax.plot(c.t[:n], d.step_before[k][:n], lw=0.8, label="field follows the coil")
+            if d.lag_ms is not None and k < len(d.step_after):
+                ax.plot(c.t[:n], d.step_after[k][:n], lw=0.8,
+                        label=f"field lag {d.lag_ms:.1f} ms")
+            ax.set_title(Path(c.source).name)
+            ax.set_ylabel("F [N]")
+            ax.grid(alpha=0.3)
+        axes[-1][0].set_xlabel("t [s]")
+        axes[0][0].legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "steps.png", dpi=110)
+        plt.close(fig)
+        names.append("steps.png")
+    return names
+
+
+def write_report(d: Diagnosis, out_dir: str | Path, command: str, force: bool) -> list[Path]:
+    """Write the Markdown summary and the figures into ``out_dir``."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out_dir}: exists and is not a folder")
+    target = out / "summary.md"
+    if target.exists() and not force:
+        raise InputError(f"{target}: already exists (use --force to overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    names = figures(d, out)
+    md = markdown(d, command)
+    if names:
+        md += "\n## Figures\n\n" + "\n".join(f"![{n}]({n})" for n in names) + "\n"
+    write_text(target, md, True)
+    return [target, *(out / n for n in names)]
+
+
+def table(d: Diagnosis) -> Sequence[str]:
+    """Lines for the terminal."""
+    b, f = d.baseline, d.final
+    lines = [f"baseline ({b['model']}): force error {_pct(b['force_error'])}, validation "
+             f"{_pct(b['validation_force_error'])}"]
+    if d.located:
+        lines.append(f"  residual: {d.located.get('summary', '')}")
+    for e in d.effects:
+        lines.append(f"+ {e['name']}: {_params(e['parameters'])}; force error "
+                     f"{_pct(e['force_error'])}, validation {_pct(e['validation_force_error'])}")
+    if not d.effects:
+        lines.append("no effect met every criterion")
+    lines.append(f"final: force error {_pct(f['force_error'])}, validation "
+                 f"{_pct(f['validation_force_error'])}")
+    for n in d.not_identifiable:
+        lines.append(f"not identifiable: {n['effect']}: {n['reason']}")
+    return lines

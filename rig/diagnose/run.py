@@ -1,0 +1,363 @@
+"""The whole diagnosis: baseline, locate, select effects, field lag, remanence, summary.
+
+:func:`diagnose` returns a :class:`Diagnosis` whose :meth:`Diagnosis.to_json` is the report of
+``rig diagnose --json`` (schema in ``docs/diagnose.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rig.diagnose import laws
+from rig.diagnose import model as M
+from rig.diagnose.cases import Case
+from rig.diagnose.effects import CANDIDATES, Candidate
+from rig.diagnose.locate import describe, locate
+from rig.diagnose.select import (
+    Selection,
+    State,
+    Trial,
+    baseline,
+    distinct_frequencies,
+    forward_select,
+    refit,
+)
+
+Array = np.ndarray
+
+EFFECT_NAMES = ("accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
+                "compliance", "sensor_delay", "backlash", "cavitation")
+
+
+def _mean(xs: Sequence[float]) -> float | None:
+    v = [x for x in xs if x is not None and math.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
+@dataclass
+class Diagnosis:
+    """Everything the diagnosis found (``to_json`` is the report)."""
+
+    baseline: dict[str, Any]
+    effects: list[dict[str, Any]]
+    final: dict[str, Any]
+    not_identifiable: list[dict[str, Any]]
+    rejected: list[dict[str, Any]]
+    tests: list[dict[str, Any]]
+    located: dict[str, Any]
+    located_after: dict[str, Any]
+    skipped: list[dict[str, str]] = field(default_factory=list)
+    # internals for the report and --write-sim
+    start: State | None = None
+    end: State | None = None
+    effects_si: dict[str, dict[str, float]] = field(default_factory=dict)
+    lag_ms: float | None = None
+    remanence: float | None = None
+    step_before: list[Array] = field(default_factory=list)
+    step_after: list[Array] = field(default_factory=list)
+    step_cases: list[Case] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON report."""
+        return {
+            "baseline": self.baseline, "effects": self.effects, "final": self.final,
+            "not_identifiable": self.not_identifiable, "rejected": self.rejected,
+            "located": self.located, "located_after": self.located_after, "tests": self.tests,
+            "skipped": self.skipped,
+        }
+
+
+def _evidence_json(ev: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in ev.items() if k not in ("validation_state", "where")}
+
+
+def _step_errors(models: Sequence[laws.StepModel], tau: float) -> list[float]:
+    out = []
+    for m in models:
+        _F, cost = m.predict(tau)
+        out.append(math.sqrt(cost / m.case.n) / m.case.fmax)
+    return out
+
+
+def diagnose(
+    cases: Sequence[Case], validation: Sequence[Case] | None = None,
+    against: Any | None = None, against_name: str = "", seed: int = 0,
+    log: Callable[[str], None] | None = None,
+    candidates: Sequence[type[Candidate]] = CANDIDATES,
+) -> Diagnosis:
+    """Diagnose the recordings ``cases`` (see the package docs and ``docs/diagnose.md``)."""
+    say = log or (lambda s: None)
+    steady = [c for c in cases if c.kind == "steady"]
+    steps = [c for c in cases if c.kind == "step"]
+    vsteady = [c for c in (validation or []) if c.kind == "steady"]
+    vsteps = [c for c in (validation or []) if c.kind == "step"]
+    not_ident: list[dict[str, Any]] = []
+    # ---- baseline
+    start = baseline(steady)
+    vstart = baseline(vsteady) if vsteady else None
+    model_name = "nvep per test"
+    sim_errors: list[float] | None = None
+    if against is not None:
+        from rig.diagnose.simconfig import effects_from_sim, sim_coordinates
+
+        sim_eff = effects_from_sim(against)
+        sim_errors = []
+        for c in steady:
+            qs = sim_coordinates(against, c)
+            vw = M.view(c, sim_eff, None, qs)
+            Fh = M.predict(c, vw, qs)
+            Fh = Fh + float(np.mean(c.F - Fh))  # the load cell's tare is not physics
+            sim_errors.append(math.sqrt(float(np.mean((c.F - Fh) ** 2))) / c.fmax)
+        model_name = f"simulation {against_name}".strip()
+        # the diagnosis proper refits the NVEP per test with the simulation's effects held
+        start = refit(start, sim_eff) if sim_eff else start
+        if vstart is not None and sim_eff:
+            vstart = refit(vstart, sim_eff)
+    say(f"baseline ({model_name}): {len(steady)} steady tests, {len(steps)} step tests, "
+        f"force error {start.force_error():.4f}")
+    located = locate(start.cases, start.residuals()) if steady else {}
+    if located:
+        located["summary"] = describe(located)
+        say(f"residual: {located['summary']}")
+    # ---- per-test effects
+    sel: Selection = forward_select(start, vstart, say, seed, candidates=candidates) if steady \
+        else Selection([], [start], [vstart], {}, {}, [])
+    end = sel.states[-1]
+    vend = sel.validation_states[-1]
+    for name, why in sel.blocked.items():
+        not_ident.append({"effect": name, "reason": why})
+    not_ident.extend(sel.ambiguities)
+    if distinct_frequencies(steady) >= 2:
+        amb = _spring_mass_ambiguity(end)
+        if amb:
+            not_ident.append(amb)
+    fr = sel.rejected.get("friction")
+    if fr is not None and any("widest value" in r for r in fr.reasons):
+        not_ident.append({"effect": "friction", "reason": (
+            "a current-independent force is found, but no sharper than the yield force's own "
+            "smoothing: with the yield force free per test it cannot be told from Fc")})
+    # ---- field lag
+    step_before: list[Array] = []
+    step_after: list[Array] = []
+    lag_ms = None
+    lag_entry: dict[str, Any] | None = None
+    step_models: list[laws.StepModel] = []
+    if not steps:
+        not_ident.append({"effect": "field_lag", "reason": (
+            "the current is constant within every test: a lag of the field behind the coil "
+            "current shows only when the current changes (current-step tests)")})
+    else:
+        problems: list[str] = []
+        step_models = laws.step_models(steps, end.cases, [e.q for e in end.evals],
+                                       end.effects, problems)
+        if not step_models:
+            not_ident.append({"effect": "field_lag", "reason": "; ".join(problems)})
+        else:
+            lf = laws.fit_field_lag(step_models, seed)
+            ev = dict(lf.evidence)
+            vmods: list[laws.StepModel] = []
+            if vsteps and vend is not None:
+                vmods = laws.step_models(vsteps, vend.cases, [e.q for e in vend.evals],
+                                         vend.effects, [])
+                if vmods:
+                    c0 = np.array([m.predict(0.0)[1] for m in vmods])
+                    c1 = np.array([m.predict(lf.tau)[1] for m in vmods])
+                    ev["validation"] = {"ratio": float(np.sum(c1) / np.sum(c0))}
+                    if not np.sum(c1) < np.sum(c0):
+                        lf.reasons.append("validation: the validation step tests do not improve")
+                        lf.accepted = False
+            say(f"  field_lag      dBIC {ev['delta_bic']:10.1f}  "
+                f"{'accepted' if lf.accepted else 'rejected: ' + '; '.join(lf.reasons)}")
+            step_before, step_after = lf.fhat0, lf.fhat1
+            if lf.accepted:
+                lag_ms = lf.tau * 1e3
+                diff = [a - b for a, b in zip(lf.fhat1, lf.fhat0, strict=True)]
+                loc = locate([m.case for m in step_models], diff)
+                loc["summary"] = describe(loc)
+                lag_entry = {"name": "field_lag",
+                             "parameters": {"time_constant_ms": lag_ms},
+                             "where": loc, "evidence": ev, "vmods": vmods}
+            else:
+                lag_entry = {"rejected": {"name": "field_lag", "parameters":
+                                          {"time_constant_ms": lf.tau * 1e3},
+                                          "evidence": ev, "reasons": lf.reasons}}
+    # ---- remanence
+    rem = None
+    rem_entry: dict[str, Any] | None = None
+    rwhy = laws.remanence_blocked(steady + steps) if steady else "no steady tests"
+    if rwhy:
+        not_ident.append({"effect": "remanence", "reason": rwhy})
+    else:
+        rf = laws.fit_remanence(end.cases, [e.q for e in end.evals], seed)
+        ev = dict(rf.evidence)
+        if vend is not None and vend.cases and laws.peak_history(vend.cases) is not None:
+            p0 = laws.predict_tests(end.cases, [e.q for e in end.evals], vend.cases,
+                                    end.effects, 0.0)
+            p1 = laws.predict_tests(end.cases, [e.q for e in end.evals], vend.cases,
+                                    end.effects, rf.r)
+            ev["validation"] = {"prediction_error_before": _mean(p0),
+                                "prediction_error_after": _mean(p1)}
+            m0, m1 = _mean(p0), _mean(p1)
+            if m0 is not None and m1 is not None and not m1 < m0:
+                rf.reasons.append("validation: predicting the validation tests does not improve")
+                rf.accepted = False
+        say(f"  remanence      dBIC {ev['delta_bic']:10.1f}  "
+            f"{'accepted' if rf.accepted else 'rejected: ' + '; '.join(rf.reasons)}")
+        if rf.accepted:
+            rem = rf.r
+            pk = laws.peak_history(end.cases)
+            assert pk is not None
+            I = np.array([abs(c.current_a or 0.0) for c in end.cases])  # noqa: E741
+            Ie = laws.effective_current(I, pk, rf.r)
+            moved = sorted(zip(Ie - I, end.cases, strict=True), key=lambda t: -t[0])[:5]
+            rem_entry = {"name": "remanence", "parameters": {"fraction": rf.r}, "evidence": ev,
+                         "where": {"summary": (
+                             "across tests, not within one: tests run at a current below an "
+                             "earlier peak behave as at a higher current"),
+                             "tests": [{"source": c.source, "current_A": c.current_a,
+                                        "effective_current_A": float(c.current_a or 0) + d}
+                                       for d, c in moved if d > 0]}}
+        else:
+            rem_entry = {"rejected": {"name": "remanence", "parameters": {"fraction": rf.r},
+                                      "evidence": ev, "reasons": rf.reasons}}
+    # ---- assemble
+    def errors(state: State, tau: float) -> list[float]:
+        out = state.force_errors()
+        if step_models:
+            out += _step_errors(step_models, tau)
+        return out
+
+    def verrors(vstate: State | None, tau: float, vm: Sequence[laws.StepModel]) -> float | None:
+        if vstate is None and not vm:
+            return None
+        out = vstate.force_errors() if vstate is not None else []
+        if vm:
+            out += _step_errors(vm, tau)
+        return _mean(out)
+
+    def vpred(state: State, vstate: State | None, r: float) -> float | None:
+        if vstate is None or not vstate.cases or len(state.cases) < 3:
+            return None
+        return _mean(laws.predict_tests(state.cases, [e.q for e in state.evals], vstate.cases,
+                                        state.effects, r))
+
+    vm_lag: list[laws.StepModel] = lag_entry.get("vmods", []) if lag_entry else []
+    base_fe = errors(start, 0.0)
+    baseline_json = {
+        "model": model_name, "force_error": _mean(base_fe),
+        "validation_force_error": verrors(vstart, 0.0, vm_lag),
+        "damping_error": _mean(start.damping_errors()),
+        "validation_prediction_error": vpred(start, vstart, 0.0),
+        "tests": len(cases), "steady_tests": len(steady), "step_tests": len(steps),
+    }
+    if sim_errors is not None:
+        baseline_json["simulation_force_error"] = _mean(sim_errors)
+        baseline_json["note"] = ("force_error is the simulation's own force for each "
+                                 "recording's kinematics; the effects below are fitted on top of "
+                                 "the NVEP refitted per test with the simulation's effects held "
+                                 f"(force error {_mean(base_fe):.4g})")
+        baseline_json["force_error"] = _mean(sim_errors)
+        baseline_json["refit_force_error"] = _mean(base_fe)
+    effects_json = []
+    for k, tr in enumerate(sel.steps):
+        st, vst = sel.states[k + 1], sel.validation_states[k + 1]
+        effects_json.append(_effect_json(tr, st, vst, errors(st, 0.0), verrors(vst, 0.0, vm_lag),
+                                         vpred(st, vst, 0.0)))
+    tau_final = (lag_ms or 0.0) * 1e-3
+    if lag_entry and "name" in lag_entry:
+        e: dict[str, Any] = {k: v for k, v in lag_entry.items() if k != "vmods"}
+        e["evidence"] = _evidence_json(e["evidence"])
+        e["force_error"] = _mean(errors(end, tau_final))
+        e["validation_force_error"] = verrors(vend, tau_final, vm_lag)
+        e["damping_error"] = _mean(end.damping_errors())
+        e["validation_prediction_error"] = vpred(end, vend, 0.0)
+        effects_json.append(e)
+    if rem_entry and "name" in rem_entry:
+        e = dict(rem_entry)
+        e["force_error"] = _mean(errors(end, tau_final))
+        e["validation_force_error"] = verrors(vend, tau_final, vm_lag)
+        e["damping_error"] = _mean(end.damping_errors())
+        e["validation_prediction_error"] = vpred(end, vend, rem or 0.0)
+        effects_json.append(e)
+    final = {
+        "force_error": _mean(errors(end, tau_final)),
+        "validation_force_error": verrors(vend, tau_final, vm_lag),
+        "damping_error": _mean(end.damping_errors()),
+        "validation_prediction_error": vpred(end, vend, rem or 0.0),
+        "model": "nvep per test" + "".join(f" + {e['name']}" for e in effects_json),
+    }
+    rejected: list[dict[str, Any]] = []
+    for tr in sel.rejected.values():
+        rejected.append({"name": tr.name,
+                         "parameters": tr.candidate.report(tr.params, end.cases),
+                         "evidence": _evidence_json(tr.evidence), "reasons": tr.reasons})
+    for entry in (lag_entry, rem_entry):
+        if entry and "rejected" in entry:
+            r: dict[str, Any] = dict(entry["rejected"])
+            r["evidence"] = _evidence_json(r["evidence"])
+            rejected.append(r)
+    tests = []
+    for c, e0, e1 in zip(start.cases, start.evals, end.evals, strict=True):
+        tests.append({"source": c.source, "kind": c.kind, "current_A": c.current_a,
+                      "frequency_Hz": c.frequency_hz, "run_index": c.run_index,
+                      "force_error_before": e0.force_error(c),
+                      "force_error_after": e1.force_error(c),
+                      "damping_error_before": e0.damping_error(c),
+                      "damping_error_after": e1.damping_error(c)})
+    for m, b, a in zip(step_models, _step_errors(step_models, 0.0),
+                       _step_errors(step_models, tau_final), strict=True):
+        tests.append({"source": m.case.source, "kind": "step", "current_A": m.case.current_a,
+                      "frequency_Hz": m.case.frequency_hz, "run_index": m.case.run_index,
+                      "force_error_before": b, "force_error_after": a,
+                      "damping_error_before": None, "damping_error_after": None})
+    located_after = locate(end.cases, end.residuals()) if steady else {}
+    if located_after:
+        located_after["summary"] = describe(located_after)
+    return Diagnosis(
+        baseline=baseline_json, effects=effects_json, final=final,
+        not_identifiable=not_ident, rejected=rejected, tests=tests, located=located,
+        located_after=located_after, start=start, end=end,
+        effects_si={k: dict(v) for k, v in end.effects.items()}, lag_ms=lag_ms,
+        remanence=rem, step_before=step_before, step_after=step_after,
+        step_cases=[m.case for m in step_models],
+    )
+
+
+def _effect_json(
+    tr: Trial, st: State, vst: State | None, fe: list[float], vfe: float | None,
+    vpe: float | None,
+) -> dict[str, Any]:
+    return {
+        "name": tr.name,
+        "parameters": tr.candidate.report(tr.params, st.cases),
+        "where": tr.evidence.get("where", {}),
+        "evidence": _evidence_json(tr.evidence),
+        "force_error": _mean(fe),
+        "validation_force_error": vfe,
+        "damping_error": st.damping_error(),
+        "validation_prediction_error": vpe,
+    }
+
+
+def _spring_mass_ambiguity(state: State) -> dict[str, Any] | None:
+    """A stiffness and a mass both in phase with x: do the frequencies tell them apart."""
+    H = np.zeros((2, 2))
+    for c, e in zip(state.cases, state.evals, strict=True):
+        vw = M.view(c, state.effects, None, e.q)
+        A = M.nvep_columns(e.q, vw.x, vw.v)
+        Z = np.column_stack([vw.x, vw.a])
+        Q, _ = np.linalg.qr(A)
+        Zp = Z - Q @ (Q.T @ Z)
+        w = 1.0 / max(e.cost / c.n, 1e-12)
+        H += w * (Zp.T @ Zp)
+    rho = H[0, 1] / math.sqrt(max(H[0, 0] * H[1, 1], 1e-300))
+    if abs(rho) > 0.995:
+        return {"effect": "accumulator/inertia", "reason": (
+            f"a spring and a moving mass are {100 * abs(rho):.1f}% correlated over these "
+            "frequencies: their sum in phase with x is measured, not each")}
+    return None
