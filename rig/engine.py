@@ -157,51 +157,18 @@ class EngineOptions:
 # ----------------------------------------------------------------------------- BLAS threads
 
 
-def _blas_setters() -> list[tuple[Callable[[int], None], Callable[[], int]]]:
-    """(set, get) of the thread count of every OpenBLAS loaded in this process (Linux)."""
-    import ctypes
-
-    try:
-        with open("/proc/self/maps", encoding="utf-8", errors="replace") as fh:
-            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and "/" in ln}
-    except OSError:
-        return []
-    out: list[tuple[Callable[[int], None], Callable[[], int]]] = []
-    for path in sorted(paths):
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for prefix, suffix in (("scipy_openblas", "64_"), ("scipy_openblas", ""),
-                               ("openblas", "64_"), ("openblas", "")):
-            try:
-                setter = getattr(lib, f"{prefix}_set_num_threads{suffix}")
-                getter = getattr(lib, f"{prefix}_get_num_threads{suffix}")
-            except AttributeError:
-                continue
-            getter.restype = ctypes.c_int
-            out.append((setter, getter))
-            break
-    return out
-
-
 @contextlib.contextmanager
 def blas_threads(n: int) -> Iterator[None]:
-    """Limit every loaded OpenBLAS to ``n`` threads for the duration (no-op where unknown).
+    """Limit every loaded BLAS to ``n`` threads for the duration (threadpoolctl).
 
     Multi-threaded BLAS spins its threads on every small least-squares solve; on a busy
     machine that starves the acquisition thread for hundreds of milliseconds (long enough
     for the drive's watchdog). The engine's solves are small, so one thread is also faster.
     """
-    setters = _blas_setters()
-    saved = [get() for _, get in setters]
-    for set_, _ in setters:
-        set_(n)
-    try:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=n, user_api="blas"):
         yield
-    finally:
-        for (set_, _), k in zip(setters, saved, strict=True):
-            set_(k)
 
 
 # ----------------------------------------------------------------------------- pacer
