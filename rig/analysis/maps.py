@@ -34,11 +34,15 @@ class ParameterMap:
 
     @staticmethod
     def from_tests(tests: Sequence[TestAnalysis], model: str) -> ParameterMap:
-        """Gather the converged fits of ``model`` from tests with a known current."""
+        """Gather the converged fits of ``model`` from tests with a known current.
+
+        The current axis is the commanded current (``TestAnalysis.current_setpoint_a``), so a
+        0 A test measured at -1e-4 A still lies on the identified grid.
+        """
         pts = [
-            (t.current_a, t.frequency_hz, t.fits[model].params)
+            (t.current_setpoint_a, t.frequency_hz, t.fits[model].params)
             for t in tests
-            if t.current_a is not None and model in t.fits and t.fits[model].converged
+            if t.current_setpoint_a is not None and model in t.fits and t.fits[model].converged
         ]
         if len(pts) < 3:
             raise AnalysisError(
@@ -59,12 +63,35 @@ class ParameterMap:
         return np.column_stack([(i - self.currents.min()) / si, (f - self.frequencies.min()) / sf])
 
     def predict(self, current_a: float, frequency_hz: float) -> dict[str, float]:
-        """Parameters interpolated to (current, frequency); raises outside the identified range."""
-        pts = self._scaled(self.currents, self.frequencies)
-        q = self._scaled(np.array([current_a]), np.array([frequency_hz]))
+        """Parameters interpolated to (current, frequency); raises outside the identified range.
+
+        Linear on a Delaunay triangulation of the scaled plane; when every identified test has
+        the same frequency (or current) the map is one-dimensional and interpolates along the
+        other axis alone.
+        """
+        i_span = float(np.ptp(self.currents))
+        f_span = float(np.ptp(self.frequencies))
         out: dict[str, float] = {}
         for k, vals in self.values.items():
-            val = float(LinearNDInterpolator(pts, vals)(q)[0])
+            if f_span == 0.0 or i_span == 0.0:
+                axis, at = (self.currents, current_a) if f_span == 0.0 else (
+                    self.frequencies, frequency_hz)
+                other, other_at = (self.frequencies, frequency_hz) if f_span == 0.0 else (
+                    self.currents, current_a)
+                if not math.isclose(other_at, float(other[0]), rel_tol=0.01, abs_tol=1e-3):
+                    val = math.nan
+                else:
+                    order = np.argsort(axis)
+                    xs, ys = axis[order], vals[order]
+                    val = float(np.interp(at, xs, ys)) if xs[0] <= at <= xs[-1] else math.nan
+            else:
+                pts = self._scaled(self.currents, self.frequencies)
+                q = self._scaled(np.array([current_a]), np.array([frequency_hz]))
+                try:
+                    val = float(LinearNDInterpolator(pts, vals)(q)[0])
+                except (ValueError, RuntimeError) as err:  # Qhull: degenerate point sets
+                    raise AnalysisError(
+                        f"the identified conditions cannot be triangulated ({err})") from None
             if not math.isfinite(val):
                 raise AnalysisError(
                     f"({current_a:g} A, {frequency_hz:g} Hz) lies outside the identified range "
@@ -102,14 +129,15 @@ def predict_test(pmap: ParameterMap, test: TestAnalysis) -> Prediction:
     The force offset is not physics (a load-cell tare differs from test to test), so the
     prediction is re-tared: its mean over the whole cycles is set to the measured mean.
     """
-    if test.current_a is None:
+    current = test.current_setpoint_a
+    if current is None:
         raise AnalysisError(f"{test.source}: the current is unknown, so it cannot be predicted")
-    p = pmap.predict(test.current_a, test.frequency_hz)
+    p = pmap.predict(current, test.frequency_hz)
     Fhat = MODELS[pmap.model].force(test.motion, p)
     Fhat = Fhat + float(np.mean(test.F) - np.mean(Fhat))
     ceq_hat = equivalent_damping(test.motion, Fhat, test.frequency_hz, test.linear.amplitude_m)
     ceq = test.linear.Ceq_Ns_m
     return Prediction(
-        test.source, pmap.model, test.current_a, test.frequency_hz, p,
+        test.source, pmap.model, current, test.frequency_hz, p,
         force_error(test.F, Fhat), abs(ceq_hat - ceq) / abs(ceq) if ceq else math.nan,
     )

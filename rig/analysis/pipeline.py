@@ -56,6 +56,19 @@ class TestAnalysis:
     fits: dict[str, FitResult] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def current_setpoint_a(self) -> float | None:
+        """The commanded current (metadata ``current_A``) if known, else the measured one.
+
+        Parameter maps and the zero-field/field split use it: a measured 0 A reads +-1e-4 A.
+        """
+        nominal = self.metadata.get("current_A")
+        try:
+            value = float(nominal) if nominal is not None else math.nan
+        except (TypeError, ValueError):
+            value = math.nan
+        return value if math.isfinite(value) else self.current_a
+
     def to_json(self) -> dict[str, Any]:
         """The per-test entry of ``rig fit --json``."""
         lin = self.linear
@@ -65,6 +78,7 @@ class TestAnalysis:
             "frequency_nominal_Hz": self.frequency_nominal_hz,
             "current_A": self.current_a,
             "current_source": self.current_source,
+            "current_setpoint_A": self.current_setpoint_a,
             "amplitude_m": self.amplitude_m,
             "amplitude_nominal_m": self.amplitude_nominal_m,
             "temperature_C": self.temperature_c,

@@ -132,11 +132,14 @@ def summary_markdown(tests: list[Any], models: tuple[str, ...]) -> str:
     """Mean (sd) force error of eq (27) and damping error per model, by field group."""
     import statistics
 
-    groups = {
-        "zero field (I = 0)": [t for t in tests if t.current_a is not None and t.current_a == 0],
-        "field (I > 0)": [t for t in tests if t.current_a is not None and t.current_a > 0],
-        "current unknown": [t for t in tests if t.current_a is None],
-    }
+    zero = 5e-3  # A: a commanded 0 A, whatever the monitor reads
+    groups: dict[str, list[Any]] = {
+        "zero field (I = 0)": [], "field (I > 0)": [], "current unknown": []}
+    for t in tests:
+        cur = t.current_setpoint_a
+        key = ("current unknown" if cur is None
+               else "zero field (I = 0)" if abs(cur) < zero else "field (I > 0)")
+        groups[key].append(t)
     lines = ["| tests | n | " + " | ".join(models) + " |",
              "|---|---|" + "---|" * len(models)]
     for label, group in groups.items():
