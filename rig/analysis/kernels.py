@@ -477,16 +477,33 @@ def nvep_lm(
         improved = False
         for _inner in range(12):
             M = A.copy()
+            gg = g.copy()
             for a in range(p):
                 M[a, a] += lam * d[a]
-            step, ok = spd_solve(M, g)
+            step, ok = spd_solve(M, gg)
             if not ok:
                 lam *= 4.0
                 continue
+            # parameters held at a bound that the step pushes outwards are frozen, and the
+            # step is solved again for the others (a clipped step is not a descent direction)
+            frozen = False
+            for a in range(p):
+                if (q[a] <= lower[a] and step[a] < 0.0) or (q[a] >= upper[a] and step[a] > 0.0):
+                    frozen = True
+                    for c in range(p):
+                        M[a, c] = 0.0
+                        M[c, a] = 0.0
+                    M[a, a] = 1.0
+                    gg[a] = 0.0
+            if frozen:
+                step, ok = spd_solve(M, gg)
+                if not ok:
+                    lam *= 4.0
+                    continue
             # predicted decrease of the cost under the local linear model
             pred = 0.0
             for a in range(p):
-                pred += step[a] * g[a]
+                pred += step[a] * gg[a]
             if pred < tol * cost:
                 converged = True
                 break
