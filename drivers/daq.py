@@ -34,7 +34,7 @@ from collections.abc import Callable
 import numpy as np
 
 from drivers.daqframe import FrameParser, frame_size
-from drivers.protocols import SerialTransport
+from drivers.protocols import SerialTransport, reopen
 from rig.config import DaqConfig
 from rig.errors import DeviceTimeout, InputError, LinkError, ProtocolError
 from rig.records import SampleBlock
@@ -176,15 +176,8 @@ class SerialDaq:
 
     def reconnect(self) -> None:
         """Close and reopen the transport (the port named in the rig config)."""
-        try:
-            self._t.close()
-        except OSError:
-            pass
-        try:
-            self._t.open()
-        except OSError as err:
-            self._link_ok = False
-            raise LinkError(self.name, f"link down and cannot be reopened: {err}") from err
+        self._link_ok = False
+        reopen(self._t, self.name)
         self._link_ok = True
         self._parser.discard_buffer()
         if self._t.timeout != self._base_timeout:

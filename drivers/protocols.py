@@ -23,6 +23,7 @@ __all__ = [
     "Device",
     "RegisterClient",
     "SerialTransport",
+    "reopen",
 ]
 
 
@@ -262,3 +263,20 @@ class CoilSupply(Device, Protocol):
     def check_errors(self) -> None:
         """Drain the error queue; raise :class:`rig.errors.DeviceFault` if it held any."""
         ...
+
+
+def reopen(transport: SerialTransport, device: str) -> None:
+    """Close and reopen a serial transport (the port the rig config names).
+
+    Raises :class:`rig.errors.LinkError` naming ``device`` when it cannot be reopened.
+    """
+    from rig.errors import LinkError
+
+    try:
+        transport.close()
+    except OSError:
+        pass
+    try:
+        transport.open()
+    except OSError as err:
+        raise LinkError(device, f"link down and cannot be reopened: {err}") from err

@@ -23,7 +23,7 @@ import math
 import time
 from collections.abc import Callable
 
-from drivers.protocols import SerialTransport
+from drivers.protocols import SerialTransport, reopen
 from drivers.scpi import (
     encode_command,
     parse_bool,
@@ -173,15 +173,8 @@ class ScpiSupply:
 
     def reconnect(self) -> None:
         """Close and reopen the transport; the setpoint is re-read on next use."""
-        try:
-            self._t.close()
-        except OSError:
-            pass
-        try:
-            self._t.open()
-        except OSError as err:
-            self._link_ok = False
-            raise LinkError(self.name, f"link down and cannot be reopened: {err}") from err
+        self._link_ok = False
+        reopen(self._t, self.name)
         self._link_ok = True
         self._setpoint = None
         self._output = None
