@@ -96,20 +96,52 @@ def _score(costs: Array, null: Array, w: Array, neff: Array) -> float:
 
 @dataclass
 class GridProfile:
-    """Per-test costs of an option over a list of evaluated parameter points."""
+    """Per-test costs of an option over a list of evaluated parameter points.
+
+    With linear effects already in the model, ``G`` and ``HH`` hold each test's quadratic cost
+    change for a shift of their shared parameters at every point, so the profile lets them
+    re-adjust (a spring that absorbed part of a delay gives it back when the delay is tried).
+    """
 
     points: list[dict[str, float]]
     C: Array  # (tests, points)
+    G: Array | None = None  # (tests, points, k)
+    HH: Array | None = None  # (tests, points, k, k)
+    shift_keys: tuple[tuple[str, str], ...] = ()
+    shift_lower: Array | None = None
+    shift_upper: Array | None = None
 
-    def best(self, null: Array, w: Array, neff: Array) -> tuple[int, float]:
-        """The point with the lowest weighted score."""
-        s = [_score(self.C[:, j], null, w, neff) for j in range(len(self.points))]
-        j = int(np.argmin(s))
-        return j, s[j]
+    def adjusted(self, j: int, null: Array, w: Array, neff: Array,
+                 delta: Array | None = None) -> tuple[Array, Array | None]:
+        """Per-test costs at point j with the linear effects' shift (optimised unless given)."""
+        c = np.asarray(self.C[:, j])
+        if self.G is None or self.HH is None:
+            return c, None
+        g, H = self.G[:, j], self.HH[:, j]
+        if delta is None:
+            assert self.shift_lower is not None and self.shift_upper is not None
+            qp = QuadProfile(tuple(f"{a}.{b}" for a, b in self.shift_keys), c, g, H,
+                             self.shift_lower, self.shift_upper)
+            delta = qp.solve(np.maximum(c, 1e-300), w, neff)
+        d = -2.0 * g @ delta + np.einsum("i,tij,j->t", delta, H, delta)
+        return np.maximum(c + d, 1e-9 * c), delta
 
-    def costs(self, j: int) -> Array:
-        """Per-test costs at point j."""
-        return np.asarray(self.C[:, j])
+    def best(self, null: Array, w: Array, neff: Array) -> tuple[int, float, Array | None]:
+        """The point with the lowest weighted score (and the linear effects' shift there)."""
+        best: tuple[int, float, Array | None] = (0, math.inf, None)
+        for j in range(len(self.points)):
+            c, dl = self.adjusted(j, null, w, neff)
+            s = _score(c, null, w, neff)
+            if s < best[1]:
+                best = (j, s, dl)
+        return best
+
+    def costs(self, j: int, delta: Array | None = None) -> Array:
+        """Per-test costs at point j (with a given shift of the linear effects)."""
+        if delta is None or self.G is None:
+            return np.asarray(self.C[:, j])
+        ones = np.ones(len(self.C))
+        return self.adjusted(j, ones, ones, ones, delta)[0]
 
     def interpolated(
         self, j: int, key: str, null: Array, w: Array, neff: Array, log_scale: bool = True
@@ -210,8 +242,8 @@ class Profile:
         best_s = math.inf
         for o, opt in enumerate(self.options):
             if isinstance(opt, GridProfile):
-                j, s = opt.best(self.null, w, self.neff)
-                pt: Point = (o, j)
+                j, s, dl = opt.best(self.null, w, self.neff)
+                pt: Point = (o, (j, dl))
             else:
                 beta = opt.solve(self.null, w, self.neff)
                 s = _score(opt.costs_at(beta, self.null), self.null, w, self.neff)
@@ -225,22 +257,30 @@ class Profile:
         """Per-test profile costs at a point."""
         opt = self.options[pt[0]]
         if isinstance(opt, GridProfile):
-            return opt.costs(int(pt[1]))
+            j, dl = pt[1]
+            return opt.costs(int(j), dl)
         return opt.costs_at(np.asarray(pt[1]), self.null)
 
     def params(self, pt: Point) -> dict[str, float]:
         """Effect parameters at a point."""
         opt = self.options[pt[0]]
         if isinstance(opt, GridProfile):
-            return opt.params(int(pt[1]))
+            return opt.params(int(pt[1][0]))
         return opt.params(np.asarray(pt[1]))
+
+    def shift(self, pt: Point) -> dict[tuple[str, str], float]:
+        """The change of the linear effects' parameters that goes with a grid point."""
+        opt = self.options[pt[0]]
+        if not isinstance(opt, GridProfile) or pt[1][1] is None:
+            return {}
+        return {k: float(d) for k, d in zip(opt.shift_keys, pt[1][1], strict=True)}
 
     def value(self, pt: Point, key: str, w: Array | None = None) -> float:
         """Parameter ``key`` at a point, interpolated between grid points where there are any."""
         w = np.ones(len(self.null)) if w is None else w
         opt = self.options[pt[0]]
         if isinstance(opt, GridProfile):
-            return opt.interpolated(int(pt[1]), key, self.null, w, self.neff)
+            return opt.interpolated(int(pt[1][0]), key, self.null, w, self.neff)
         return float(self.params(pt).get(key, 0.0))
 
     def score(self, pt: Point, w: Array | None = None) -> float:
@@ -274,6 +314,10 @@ class Candidate:
     def profile(self, ctx: Context) -> Profile:  # pragma: no cover - abstract
         """Fit the candidate's shared parameters on top of the current model."""
         raise NotImplementedError
+
+    def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
+        """Effect-specific evidence (adds to ``ev``); returns the reasons it fails."""
+        return []
 
     def param(self, key: str) -> Param:
         """The parameter with model key ``key``."""
@@ -460,6 +504,34 @@ class Friction(Candidate):
                                     {"vs": vs}))
         return linear_profile(ctx, opts, [f"vs={vs * 1e3:g} mm/s" for vs in FRICTION_WIDTHS])
 
+    def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
+        """A seal friction does not depend on the current.
+
+        The lowest- and the highest-current third of the tests must each find it on their own
+        (a score below -10 on each), and within a factor of two of each other.
+        """
+        cur = np.array([abs(c.current_a or 0.0) for c in cases])
+        lo_cut, hi_cut = np.percentile(cur, [100 / 3, 200 / 3])
+        out = {}
+        for name, w in (("low_current", cur <= lo_cut), ("high_current", cur >= hi_cut)):
+            if w.sum() == 0:
+                return []
+            pt = prof.estimate(w.astype(float))
+            out[name] = {"force_N": prof.params(pt)["Fs"],
+                         "tests": int(w.sum()), "score": prof.score(pt, w.astype(float))}
+        ev["current_independence"] = out
+        a, b = out["low_current"]["force_N"], out["high_current"]["force_N"]
+        weak = [k for k, v in out.items() if not v["score"] < -10.0]
+        if weak:
+            return [f"current dependence: the {' and '.join(k.replace('_', '-') for k in weak)} "
+                    "tests on their own show no friction (score above -10); a seal friction "
+                    "acts at every current"]
+        if not (a > 0 and b > 0 and 0.5 <= b / a <= 2.0):
+            return [f"current dependence: the friction found in the low-current tests "
+                    f"({a:.3g} N) and in the high-current tests ({b:.3g} N) differ by more than "
+                    "a factor of two; a seal friction does not depend on the current"]
+        return []
+
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
         """Fs away from zero, and a smoothing sharper than the widest tried."""
         msg = super().bound_problem(p)
@@ -472,22 +544,25 @@ class Friction(Candidate):
 
 
 class ThermalDrift(Candidate):
-    """Within-test heating: viscous part x (1 - beta dT), yield part x (1 - alpha dT)."""
+    """Within-test heating: the viscous part of the damper force x (1 - beta dT).
+
+    The yield part's coefficient (the simulated rig's ``alpha``, about a tenth of ``beta`` for
+    an MR fluid) trades off against ``beta`` within tests this short: one coefficient is fitted
+    and carries both (``alpha`` reported as not identifiable).
+    """
 
     name = "thermal_drift"
     linear = True
-    params = (Param("beta", "viscosity_per_K", 1.0, 0.0, 0.2),
-              Param("alpha", "yield_per_K", 1.0, 0.0, 0.05))
+    params = (Param("beta", "viscosity_per_K", 1.0, 0.0, 0.2),)
     primary = ("beta",)
-    k = 2
+    k = 1
     summary = "the force amplitude falling from cycle to cycle as the damper heats"
 
-    def _scaled(self, ctx: Context) -> tuple[Param, Param]:
+    def _scaled(self, ctx: Context) -> Param:
         if all(c.heat_unit == "K" for c in ctx.cases):
-            return self.params[0], self.params[1]
+            return Param("beta", "viscosity_per_K", 1.0, 0.0, 0.2)
         # without a temperature channel the law is per joule dissipated (C unknown)
-        return (Param("beta", "viscosity_per_kJ", 1e3, 0.0, 1e-3),
-                Param("alpha", "yield_per_kJ", 1e3, 0.0, 2.5e-4))
+        return Param("beta", "viscosity_per_kJ", 1e3, 0.0, 1e-3)
 
     def blocked(self, ctx: Context) -> str | None:
         """Mixed tests with and without a temperature channel."""
@@ -497,39 +572,146 @@ class ThermalDrift(Candidate):
         return None
 
     def profile(self, ctx: Context) -> Profile:
-        """Exact quadratic profile in (beta, alpha) at the current NVEP coordinates."""
-        pb, pa = self._scaled(ctx)
-        self.params = (pb, pa)
+        """Exact quadratic profile in beta at the current NVEP coordinates."""
+        pb = self._scaled(ctx)
+        self.params = (pb,)
 
         def z(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
-            visc, yld = M.nvep_parts(q, vw.x, vw.v)
+            visc, _yld = M.nvep_parts(q, vw.x, vw.v)
             h = _on_view(case, vw, case.heat, idx)
-            return np.column_stack([-h * visc, -h * yld])
+            return (-h * visc)[:, None]
 
-        qp = _quad_forms(ctx, z, ("beta", "alpha"), np.array([pb.lower, pa.lower]),
-                         np.array([pb.upper, pa.upper]))
+        qp = _quad_forms(ctx, z, ("beta",), np.array([pb.lower]), np.array([pb.upper]),
+                         {"alpha": 0.0})
         return linear_profile(ctx, [qp], ["heating"])
+
+    def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
+        """The viscous coefficient (per kelvin with a temperature channel, else per kJ)."""
+        q = self.params[0]
+        return {q.out: float(p["beta"]) * q.scale}
 
 
 # ---- grid candidates
 
 
+LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift")
+
+
+def shift_regressors(
+    effects: Mapping[str, Mapping[str, float]], case: Case, vw: M.View, q: Array, idx: Array
+) -> tuple[list[tuple[str, str]], list[Array], list[float], list[float]]:
+    """Force regressors of the linear effects in the model, for a shift of their parameters.
+
+    Returns the (effect, key) names, the columns, and the shifts' bounds (keeping each
+    parameter within its physical range).
+    """
+    keys: list[tuple[str, str]] = []
+    cols: list[Array] = []
+    lo: list[float] = []
+    hi: list[float] = []
+    if "accumulator" in effects:
+        k = effects["accumulator"].get("k", 0.0)
+        keys += [("accumulator", "k"), ("accumulator", "k2")]
+        cols += [vw.x, vw.x * vw.x]
+        lo += [-k, -1e8]
+        hi += [1e6 - k, 1e8]
+    if "inertia" in effects:
+        m = effects["inertia"].get("m", 0.0)
+        keys.append(("inertia", "m"))
+        cols.append(vw.a)
+        lo.append(-m)
+        hi.append(50.0 - m)
+    if "friction" in effects:
+        f = effects["friction"]
+        keys.append(("friction", "Fs"))
+        cols.append(np.tanh(vw.v / max(f.get("vs", 1e-3), 1e-7)))
+        lo.append(-f.get("Fs", 0.0))
+        hi.append(1000.0 - f.get("Fs", 0.0))
+    if "thermal_drift" in effects:
+        visc, _yld = M.nvep_parts(q, vw.x, vw.v)
+        b = effects["thermal_drift"].get("beta", 0.0)
+        keys.append(("thermal_drift", "beta"))
+        cols.append(-_on_view(case, vw, case.heat, idx) * visc)
+        lo.append(-b)
+        hi.append(0.2 - b)
+    return keys, cols, lo, hi
+
+
+def _shift_forms(
+    effects: Mapping[str, Mapping[str, float]], case: Case, q: Array, idx: Array
+) -> tuple[list[tuple[str, str]], Array, Array, list[float], list[float]]:
+    """The linear effects' regressors' Z'r and Z'Z (NVEP columns projected out)."""
+    vw = M.view(case, effects, idx, q)
+    keys, cols, lo, hi = shift_regressors(effects, case, vw, q, idx)
+    rows = np.ones(len(vw.x), dtype=bool)
+    if vw.pick is not None:
+        rows[:] = False
+        rows[vw.pick] = True
+    if vw.fit is not None:
+        rows &= vw.fit
+    if not keys or rows.sum() < 12:
+        k = len(keys)
+        return keys, np.zeros(k), np.zeros((k, k)), lo, hi
+    y = M.target(vw, q)[rows]
+    A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
+    r = y - A @ np.concatenate([q[:4], [q[7]]])
+    Z = np.column_stack(cols)[rows]
+    Q, _ = np.linalg.qr(A)
+    Zp = Z - Q @ (Q.T @ Z)
+    rp = r - Q @ (Q.T @ r)
+    return keys, Zp.T @ rp, Zp.T @ Zp, lo, hi
+
+
 def grid_profile(
     ctx: Context, name: str, points: Sequence[dict[str, float]],
-    skip: Callable[[int, dict[str, float]], bool] | None = None,
+    skip: Callable[[int, dict[str, float]], bool] | None = None, restart: bool = True,
 ) -> GridProfile:
-    """Evaluate ``points`` (in order, warm-starting along the list) on every test."""
-    C = np.zeros((len(ctx.cases), len(points)))
+    """Evaluate ``points`` (in order, warm-starting along the list) on every test.
+
+    With linear effects in the model their shift's quadratic forms are kept per point (see
+    :class:`GridProfile`).
+    """
+    n, m = len(ctx.cases), len(points)
+    C = np.zeros((n, m))
+    lin = [e for e in LINEAR_EFFECTS if e in ctx.effects]
+    G = HH = None
+    keys: list[tuple[str, str]] = []
+    lo: list[float] = []
+    hi: list[float] = []
     for t, (case, q, idx) in enumerate(zip(ctx.cases, ctx.q, ctx.idx, strict=True)):
         qs = q
         for j, p in enumerate(points):
+            eff = ctx.with_effect(name, p)
             if skip is not None and skip(t, p):
                 C[t, j] = ctx.null[t]
                 continue
-            ev = M.evaluate(case, ctx.with_effect(name, p), qs, idx, iters=1)
+            ev = M.evaluate(case, eff, qs, idx, iters=1, restart=restart)
             C[t, j] = ev.cost
             qs = ev.q
-    return GridProfile(list(points), C)
+            if lin:
+                keys, g, H, lo, hi = _shift_forms(eff, case, ev.q, idx)
+                if G is None or HH is None:
+                    G = np.zeros((n, m, len(keys)))
+                    HH = np.zeros((n, m, len(keys), len(keys)))
+                G[t, j] = g
+                HH[t, j] = H
+    if G is None or not keys:
+        return GridProfile(list(points), C)
+    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi))
+
+
+def merge(a: GridProfile, b: GridProfile) -> GridProfile:
+    """Two evaluated point lists of the same option as one."""
+    if not b.points:
+        return a
+    G = HH = None
+    if a.G is not None and b.G is not None and a.HH is not None and b.HH is not None:
+        G = np.concatenate([a.G, b.G], axis=1)
+        HH = np.concatenate([a.HH, b.HH], axis=1)
+    return GridProfile(a.points + b.points, np.hstack([a.C, b.C]), G, HH,
+                       a.shift_keys or b.shift_keys,
+                       a.shift_lower if a.shift_lower is not None else b.shift_lower,
+                       a.shift_upper if a.shift_upper is not None else b.shift_upper)
 
 
 def _vertex(
@@ -576,7 +758,7 @@ def refine_grid(
 ) -> GridProfile:
     """Add midpoints around the best point and the vertex of a parabola through the best three."""
     w = np.ones(len(ctx.cases))
-    j, _ = gp.best(ctx.null, w, ctx.neff)
+    j = gp.best(ctx.null, w, ctx.neff)[0]
     vals = [p[key] for p in gp.points]
     order = np.argsort(vals)
     pos = int(np.flatnonzero(order == j)[0])
@@ -590,15 +772,13 @@ def refine_grid(
             new.append(mid(vals[j], vals[order[nb]]))
     base = {k: v for k, v in gp.points[j].items() if k != key}
     pts = [{**base, key: v} for v in new]
-    extra = grid_profile(ctx, name, pts, skip) if pts else GridProfile([], np.zeros((len(w), 0)))
-    merged = GridProfile(gp.points + extra.points, np.hstack([gp.C, extra.C]))
+    merged = merge(gp, grid_profile(ctx, name, pts, skip)) if pts else gp
     # parabola through the best point and its two neighbours on the parameter axis (twice)
     for _ in range(2):
         v = _vertex(merged, key, base, ctx.null, w, ctx.neff, log_scale)
         if v is None:
             break
-        ex = grid_profile(ctx, name, [{**base, key: v}], skip)
-        merged = GridProfile(merged.points + ex.points, np.hstack([merged.C, ex.C]))
+        merged = merge(merged, grid_profile(ctx, name, [{**base, key: v}], skip))
     return merged
 
 
@@ -609,7 +789,7 @@ def pattern_search(
 ) -> GridProfile:
     """Compass search from the best grid point over correlated parameters (all points kept)."""
     w = np.ones(len(ctx.cases))
-    j, best = gp.best(ctx.null, w, ctx.neff)
+    j, best, _dl = gp.best(ctx.null, w, ctx.neff)
     cur = dict(gp.points[j])
     st = dict(steps)
     for _ in range(halvings):
@@ -622,8 +802,8 @@ def pattern_search(
                     p[key] = (cur[key] * math.exp(sgn * st[key]) if log_scale[key]
                               else cur[key] + sgn * st[key])
                     ex = grid_profile(ctx, name, [p], skip)
-                    gp = GridProfile(gp.points + ex.points, np.hstack([gp.C, ex.C]))
-                    sc = _score(ex.C[:, 0], ctx.null, w, ctx.neff)
+                    gp = merge(gp, ex)
+                    sc = ex.best(ctx.null, w, ctx.neff)[1]
                     if sc < best - 1e-9 * abs(best):
                         best, cur, moved = sc, p, True
         st = {k: v / 2.0 for k, v in st.items()}
@@ -735,8 +915,8 @@ class Cavitation(Candidate):
     primary = ("cap",)
     k = 3  # cap, its slope along the stroke, and the stroke
     summary = "the force flattening at a cap on one stroke only, in the high-force tests"
-    LEVELS = (0.98, 0.94, 0.9, 0.85, 0.8, 0.73, 0.65)
-    KAPPAS = (-8.0, -5.0, -2.0, 0.0, 2.0, 4.0, 6.0, 9.0)
+    LEVELS = (0.98, 0.94, 0.89, 0.83, 0.75, 0.65)
+    KAPPAS = (-6.0, -2.0, 2.0, 5.0, 9.0)
 
     def profile(self, ctx: Context) -> Profile:
         """For each stroke and slope a grid of caps below the largest force on that stroke."""
@@ -756,9 +936,12 @@ class Cavitation(Candidate):
                 lowest = p["cap"] * max(1.0 + abs(p["kappa"]) * xmax[t], 0.05) ** -1.4
                 return bool(peaks[side][t] < lowest - 4.0 * M.CAVITATION_SOFTNESS_N)
 
-            gp = grid_profile(ctx, self.name, pts, skip)
-            opts.append(pattern_search(ctx, self.name, gp, {"cap": 0.04, "kappa": 1.5},
-                                       {"cap": True, "kappa": False}, skip))
+            # the censoring does not move the NVEP's basin: no restarts on the coarse grid
+            gp = grid_profile(ctx, self.name, pts, skip, restart=False)
+            if gp.best(ctx.null, np.ones(len(ctx.cases)), ctx.neff)[1] < 0:
+                gp = pattern_search(ctx, self.name, gp, {"cap": 0.04, "kappa": 1.5},
+                                    {"cap": True, "kappa": False}, skip)
+            opts.append(gp)
             labels.append("compression" if side > 0 else "rebound")
         return grid_result(ctx, opts, labels)
 

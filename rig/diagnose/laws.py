@@ -206,7 +206,7 @@ def fit_field_lag(models: Sequence[StepModel], seed: int = 0) -> LagFit:
         draws.append(_best_tau(grid, C, c0, neff0, wb))
     lo, hi = np.percentile(draws, [5, 95])
     bad = float(np.mean([d <= grid[0] or d >= grid[-1] for d in draws]))
-    stable = bad <= 0.1 and (hi - lo) <= tau
+    stable = bool(bad <= 0.1 and (hi - lo) <= tau)
     ev["bootstrap"] = {"resamples": BOOT, "at_null_or_bound": bad,
                        "interval_90": {"time_constant_ms": [lo * 1e3, hi * 1e3]},
                        "stable": stable}
@@ -298,6 +298,30 @@ def remanence_blocked(cases: Sequence[Case]) -> str | None:
     return None
 
 
+def _law_predict(Ie: Array, f: Array, y: Array, deg: int, w: Array, i: int) -> float:
+    """The law fitted on the tests with weight ``w`` (e optimised), evaluated at test i."""
+    sel = w > 0
+    fm = float(np.exp(np.mean(np.log(f[sel]))))
+    lf = np.log(f / fm)
+    wt = 1.0 / np.maximum(np.abs(y), 1e-9)
+    V = np.vander(Ie, deg + 1, increasing=True)
+
+    def fit(e: float) -> tuple[float, Array]:
+        A = (V * np.exp(e * lf)[:, None] * wt[:, None])[sel]
+        b = (y * wt)[sel]
+        coef, *_ = np.linalg.lstsq(A, b, rcond=None)
+        r = A @ coef - b
+        return float(r @ r), coef
+
+    if np.ptp(lf[sel]) == 0:
+        e_best = 0.0
+    else:
+        e_best = float(minimize_scalar(lambda e: fit(e)[0], bounds=(-1.0, 1.0),
+                                       method="bounded", options={"xatol": 1e-4}).x)
+    coef = fit(e_best)[1]
+    return float(V[i] @ coef * math.exp(e_best * lf[i]))
+
+
 def _rss_curve(Ilist: Array, pk: Array, f: Array, y: Array, deg: int, w: Array) -> Array:
     out = []
     sel = w > 0
@@ -346,34 +370,46 @@ def fit_remanence(cases: Sequence[Case], q: Sequence[Array], seed: int = 0) -> R
                           "counted_on": "per-test yield forces Fc (one value per test)"}
     if not dbic < -BIC_MIN:
         fit.reasons.append(f"information criterion: dBIC = {dbic:.1f} (needs < {-BIC_MIN:g})")
-    # held-out: r from one half (in run order), the law refitted on the other half
-    order = np.argsort([float(c.run_index or 0.0) for c in cases])
-    ho = {}
-    ok = True
-    for h in (0, 1):
-        wa = np.zeros(n)
-        wa[order[h::2]] = 1.0
-        wb = 1.0 - wa
-        r_a = _argmin_r(_rss_curve(I, pk, f, y, deg, wa))
-        b_idx = wb > 0
-        g0 = _law_rss(I[b_idx], f[b_idx], y[b_idx], deg)
-        g1 = _law_rss(effective_current(I, pk, r_a)[b_idx], f[b_idx], y[b_idx], deg)
-        ho[f"fit_on_half_{h}"] = {"fraction": r_a, "relative_rss_before": g0,
-                                  "relative_rss_after": g1}
-        ok &= g1 < g0
+    # held-out: leave out each test that remanence would change, fit r and the law on the
+    # others, and predict the test left out (with r and with r = 0)
+    imax = float(np.max(I)) or 1.0
+    informative = [i for i in range(n) if pk[i] - I[i] > 0.05 * imax]
+    anchors = [i for i in range(n) if I[i] < 0.05 * imax and pk[i] - I[i] <= 0.05 * imax]
+    ho: dict[str, Any] = {"informative_tests": len(informative)}
+    better = 0
+    for i in informative:
+        keep = np.ones(n)
+        keep[i] = 0.0
+        r_i = _argmin_r(_rss_curve(I, pk, f, y, deg, keep))
+        p0 = _law_predict(I, f, y, deg, keep, i)
+        p1 = _law_predict(effective_current(I, pk, r_i), f, y, deg, keep, i)
+        e0, e1 = abs(p0 / y[i] - 1.0), abs(p1 / y[i] - 1.0)
+        ho[cases[i].label()] = {"fraction": r_i, "relative_error_before": e0,
+                                "relative_error_after": e1}
+        better += int(e1 < e0)
     ev["heldout"] = ho
-    if not ok:
-        fit.reasons.append("held-out: the fraction fitted on one half of the tests does not "
-                           "improve the law on the other half")
+    if len(informative) < 2 or better < math.ceil(2 * len(informative) / 3):
+        fit.reasons.append(
+            f"held-out: {better} of {len(informative)} tests that remanence changes are "
+            "predicted better when left out (needs two or more, and two thirds)")
     rng = np.random.default_rng(seed)
     draws = []
+    skipped = 0
     for _ in range(BOOT):
         wb = rng.multinomial(n, np.full(n, 1.0 / n)).astype(float)
+        if not (any(wb[i] > 0 for i in informative) and any(wb[i] > 0 for i in anchors)):
+            skipped += 1  # no zero-current test on both sides of a peak: nothing to tell r by
+            continue
         draws.append(_argmin_r(_rss_curve(I, pk, f, y, deg, wb)))
-    lo, hi = np.percentile(draws, [5, 95])
-    bad = float(np.mean([d <= 0 or d >= R_GRID[-1] for d in draws]))
-    stable = bad <= 0.1 and (hi - lo) <= r
-    ev["bootstrap"] = {"resamples": BOOT, "at_null_or_bound": bad,
+    if draws:
+        lo, hi = np.percentile(draws, [5, 95])
+        bad = float(np.mean([d <= 0 or d >= R_GRID[-1] for d in draws]))
+    else:
+        lo = hi = math.nan
+        bad = 1.0
+    stable = bool(bad <= 0.1 and (hi - lo) <= r)
+    ev["bootstrap"] = {"resamples": BOOT, "uninformative_resamples": skipped,
+                       "at_null_or_bound": bad,
                        "interval_90": {"fraction": [float(lo), float(hi)]}, "stable": stable}
     if not stable:
         fit.reasons.append("bootstrap: unstable")

@@ -32,32 +32,29 @@ Array = np.ndarray
 
 
 def _harmonics(case: Case, r: Array, K: int) -> dict[str, float]:
-    """Energy of r in the offset, fundamental (x- and v-phase), even and odd harmonics."""
+    """Energy of r in the offset, fundamental (x- and v-phase), even and odd harmonics.
+
+    The steady window spans whole cycles, so the harmonics are (nearly) orthogonal: the
+    coefficients are plain projections (no least-squares solve).
+    """
     t = case.t
-    w = case.omega
-    cols = [np.ones_like(t)]
-    for k in range(1, K + 1):
-        cols += [np.cos(k * w * t), np.sin(k * w * t)]
-    A = np.column_stack(cols)
-    coef, *_ = np.linalg.lstsq(A, r, rcond=None)
-    out = {"offset": float(np.sum((A[:, :1] @ coef[:1]) ** 2))}
-    fund = A[:, 1:3] @ coef[1:3]
-    # split the fundamental into the parts in phase with x and with v
-    x1 = A[:, 1:3] @ np.linalg.lstsq(A[:, 1:3], case.x, rcond=None)[0]
-    v1 = A[:, 1:3] @ np.linalg.lstsq(A[:, 1:3], case.v, rcond=None)[0]
-    ex = float(fund @ x1) ** 2 / max(float(x1 @ x1), 1e-300)
-    ev = float(fund @ v1) ** 2 / max(float(v1 @ v1), 1e-300)
-    out["fundamental_x"] = ex
-    out["fundamental_v"] = ev
-    even = odd = 0.0
-    for k in range(2, K + 1):
-        e = float(np.sum((A[:, 2 * k - 1:2 * k + 1] @ coef[2 * k - 1:2 * k + 1]) ** 2))
-        if k % 2 == 0:
-            even += e
-        else:
-            odd += e
-    out["even"] = even
-    out["odd_higher"] = odd
+    n = len(t)
+    ph = np.outer(t, np.arange(1, K + 1) * case.omega)
+    C, S = np.cos(ph), np.sin(ph)
+    a = (2.0 / n) * (C.T @ r)
+    b = (2.0 / n) * (S.T @ r)
+    energy = 0.25 * n * (a * a + b * b) * 2.0  # n/2 (a^2 + b^2) per harmonic
+    mean = float(np.mean(r))
+    out = {"offset": n * mean * mean}
+    # the fundamental split into the parts in phase with x and with v
+    ax, bx = (2.0 / n) * float(C[:, 0] @ case.x), (2.0 / n) * float(S[:, 0] @ case.x)
+    nx = math.hypot(ax, bx) or 1.0
+    along = (a[0] * ax + b[0] * bx) / nx
+    out["fundamental_x"] = 0.5 * n * along * along
+    out["fundamental_v"] = max(float(energy[0]) - out["fundamental_x"], 0.0)
+    k = np.arange(1, K + 1)
+    out["even"] = float(energy[(k % 2 == 0)].sum())
+    out["odd_higher"] = float(energy[(k % 2 == 1) & (k > 1)].sum())
     out["unstructured"] = max(float(r @ r) - sum(out.values()), 0.0)
     return out
 

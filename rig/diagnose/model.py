@@ -260,11 +260,11 @@ def predict(case: Case, vw: View, q: Array) -> Array:
 
 # restarts around the warm start: narrower smoothing widths (a baseline that absorbed an
 # effect widened them), a shifted yield velocity
-_START_STEPS = np.array([(1.0, 1.0, 0.35), (1.0, 1.0, 0.6), (1.0, 0.5, 0.5), (1.0, 0.5, 1.0),
-                         (0.8, 1.0, 1.0), (1.25, 1.0, 1.0), (1.0, 2.0, 1.0), (1.0, 1.0, 1.8)])
+_START_STEPS = np.array([(1.0, 1.0, 0.35), (1.0, 1.0, 0.6), (1.0, 0.5, 0.5), (0.8, 1.0, 1.0),
+                         (1.25, 1.0, 1.0), (1.0, 2.0, 1.6)])
 # and a global grid relative to the peak velocity, as ``rig fit`` starts NVEP
-_START_GLOBAL = np.array([(fy, ey, ec) for fy in (0.04, 0.08, 0.16) for ey in (0.005, 0.012, 0.04)
-                          for ec in (0.003, 0.008, 0.02, 0.06)])
+_START_GLOBAL = np.array([(fy, ey, ec) for fy in (0.05, 0.12) for ey in (0.007, 0.025)
+                          for ec in (0.003, 0.008, 0.025)])
 
 
 def _starts(x: Array, v: Array, y: Array, q: Array) -> list[Array]:

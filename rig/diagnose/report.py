@@ -32,6 +32,8 @@ def json_safe(obj: Any) -> Any:
     """JSON has no NaN, inf or numpy scalars: map them."""
     if isinstance(obj, bool) or obj is None or isinstance(obj, str):
         return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
     if isinstance(obj, int | np.integer):
         return int(obj)
     if isinstance(obj, float | np.floating):

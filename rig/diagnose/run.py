@@ -136,6 +136,11 @@ def diagnose(
         amb = _spring_mass_ambiguity(end)
         if amb:
             not_ident.append(amb)
+    if "thermal_drift" in end.effects:
+        not_ident.append({"effect": "thermal_drift.yield_per_K", "reason": (
+            "within tests this short the heating's effect on the yield force trades off "
+            "against its effect on the viscosity: one coefficient (viscosity_per_K) carries "
+            "both")})
     fr = sel.rejected.get("friction")
     if fr is not None and any("widest value" in r for r in fr.reasons):
         not_ident.append({"effect": "friction", "reason": (
@@ -266,8 +271,12 @@ def diagnose(
     effects_json = []
     for k, tr in enumerate(sel.steps):
         st, vst = sel.states[k + 1], sel.validation_states[k + 1]
-        effects_json.append(_effect_json(tr, st, vst, errors(st, 0.0), verrors(vst, 0.0, vm_lag),
-                                         vpred(st, vst, 0.0)))
+        ej = _effect_json(tr, st, vst, errors(st, 0.0), verrors(vst, 0.0, vm_lag),
+                          vpred(st, vst, 0.0))
+        # parameters as in the final model (a later effect may re-adjust an earlier one)
+        ej["parameters_when_added"] = tr.candidate.report(st.effects[tr.name], st.cases)
+        ej["parameters"] = tr.candidate.report(end.effects[tr.name], end.cases)
+        effects_json.append(ej)
     tau_final = (lag_ms or 0.0) * 1e-3
     if lag_entry and "name" in lag_entry:
         e: dict[str, Any] = {k: v for k, v in lag_entry.items() if k != "vmods"}

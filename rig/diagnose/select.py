@@ -175,13 +175,17 @@ def assess(
     params = prof.params(pt)
     option = prof.labels[pt[0]]
     pscore = prof.score(pt)
+    shift = prof.shift(pt)
     if not pscore < 0:
         # the best point does not even lower the cost on the profile samples: no refit needed
         ev0: dict[str, Any] = {"delta_bic": pscore + cand.k * math.log(max(ctx.neff.sum(), 2.0)),
                                "delta_bic_from": "profile", "option": option}
         reasons.append("information criterion: no point of the profile lowers the cost")
         return Trial(cand.name, cand, params, option, None, ev0, False, reasons, prof, pt)
-    new = refit(state, ctx.with_effect(cand.name, params))
+    effects = ctx.with_effect(cand.name, params)
+    for (ename, key), d in shift.items():  # the linear effects re-adjusted along the profile
+        effects[ename][key] = effects[ename].get(key, 0.0) + d
+    new = refit(state, effects)
     if cand.linear:
         # the quadratic profile holds the NVEP shape parameters at the current model's values,
         # which absorbed part of the effect: re-solve at the refitted shapes until it settles
@@ -204,13 +208,18 @@ def assess(
         "raw_samples": int(sum(c.n for c in state.cases)), "shared_parameters": cand.k,
         "option": option,
     }
+    if shift:
+        ev["readjusted"] = {f"{e}.{k}": effects[e][k] for (e, k) in shift}
     if not dbic < -BIC_MIN:
         reasons.append(f"information criterion: dBIC = {dbic:.1f} (needs < {-BIC_MIN:g})")
-    # held-out halves
+    # held-out halves: where the effect acts in both halves (its score at the full-data
+    # estimate below -BIC_MIN on each), the parameters fitted on either must improve the other
     wa, wb = halves(state.cases)
     ho: dict[str, Any] = {}
     ok_halves = True
-    for name, wfit, wtest in (("A", wa, wb), ("B", wb, wa)):
+    acts = {n: prof.score(pt, w) < -BIC_MIN for n, w in (("A", wa), ("B", wb))}
+    tested = 0
+    for name, other, wfit, wtest in (("A", "B", wa, wb), ("B", "A", wb, wa)):
         if wfit.sum() == 0 or wtest.sum() == 0:
             continue
         p_h = prof.estimate(wfit)
@@ -222,23 +231,43 @@ def assess(
                for i, c in enumerate(state.cases) if wtest[i]]
         ho[f"fit_on_{name}"] = {
             "params": cand.report(prof.params(p_h), state.cases), "gain_on_other": gain,
+            "acts_on_both": bool(acts[name] and acts[other]),
             "force_error_before": float(np.mean(fe0)), "force_error_after": float(np.mean(fe1)),
         }
-        if not gain < 0:
-            ok_halves = False
+        if acts[name] and acts[other]:
+            tested += 1
+            if not gain < 0:
+                ok_halves = False
+    acting = int(acts["A"]) + int(acts["B"])
     ev["heldout"] = ho
+    # validation set: the shared parameters held, the NVEP refitted per test
+    val_state = None
+    val_ok: bool | None = None
+    if validation is not None and validation.cases:
+        val_state = refit(validation, effects)
+        g = delta_bic(validation.costs, val_state.costs, val_state.neff(), 0)
+        change = sum(float(np.sum((a.Fhat - b.Fhat) ** 2))
+                     for a, b in zip(validation.evals, val_state.evals, strict=True))
+        noise = sum(c.n * c.noise_n**2 for c in validation.cases)
+        exercised = change > 0.1 * noise
+        ev["validation"] = {"gain": g, "exercised": bool(exercised),
+                            "force_error_before": validation.force_error(),
+                            "force_error_after": val_state.force_error()}
+        if exercised:
+            val_ok = g < 0
+            if not val_ok:
+                reasons.append(f"validation: the validation cost does not fall (gain {g:.1f})")
     if not ok_halves:
         reasons.append("held-out: parameters fitted on one half of the tests do not improve "
                        "the other half")
-    # validation set
-    val_state = None
-    if validation is not None and validation.cases:
-        val_state = refit(validation, {**validation.effects, cand.name: dict(params)})
-        g = delta_bic(validation.costs, val_state.costs, val_state.neff(), 0)
-        ev["validation"] = {"gain": g, "force_error_before": validation.force_error(),
-                            "force_error_after": val_state.force_error()}
-        if not g < 0:
-            reasons.append(f"validation: the validation cost does not fall (gain {g:.1f})")
+    elif tested == 0:
+        if acting == 1 and val_ok:
+            ev["heldout"]["note"] = ("the effect acts in one half of the tests only; the "
+                                     "validation set is the held-out evidence")
+        else:
+            reasons.append(f"held-out: the effect acts in {acting} of the two halves of the "
+                           "tests" + ("" if val_ok else " and no validation set shows it"))
+    reasons += cand.checks(prof, state.cases, ev)
     # bounds
     bp = cand.bound_problem(params)
     ev["bounds"] = bp or "inside"
@@ -316,12 +345,17 @@ def forward_select(
     rejected: dict[str, Trial] = {}
     blocked: dict[str, str] = {}
     ambiguities: list[dict[str, Any]] = []
+    hopeless: set[str] = set()
     for _ in range(max_effects):
         ctx = context(state, say)
         trials = []
         for cls in candidates:
             cand = cls()
             if cand.name in state.effects:
+                continue
+            if cand.name in hopeless:
+                # a grid candidate none of whose points lowered the cost in an earlier round
+                # is not profiled again (linear candidates are cheap and always are)
                 continue
             why = cand.blocked(ctx)
             if why:
@@ -334,6 +368,8 @@ def forward_select(
                 f"  {cand.name:14s} dBIC {tr.evidence['delta_bic']:10.1f}  "
                 f"{'accepted' if tr.accepted else 'rejected: ' + '; '.join(tr.reasons)}")
             trials.append(tr)
+            if not cand.linear and tr.evidence.get("delta_bic_from") == "profile":
+                hopeless.add(cand.name)
         ok = [t for t in trials if t.accepted]
         for t in trials:
             if not t.accepted:
@@ -361,4 +397,48 @@ def forward_select(
         vstates.append(validation)
         rep = best.candidate.report(best.params, state.cases)
         say(f"accepted {best.name} ({best.option}): {rep}")
+    if len(steps) >= 2:
+        state, validation = polish(steps, state, validation, say)
+        states[-1] = state
+        vstates[-1] = validation
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+def polish(
+    steps: Sequence[Trial], state: State, validation: State | None, say: Callable[[str], None],
+) -> tuple[State, State | None]:
+    """Re-fit each accepted effect with the others held (one sweep; kept where it helps).
+
+    An effect accepted early may have absorbed part of one accepted later (a spring taking up
+    the in-phase part of a delay); the sweep gives it back.
+    """
+    for tr in steps:
+        others = {k: dict(v) for k, v in state.effects.items() if k != tr.name}
+        minus = refit(state, others)
+        ctx = context(minus, say)
+        prof = tr.candidate.profile(ctx)
+        pt = prof.estimate()
+        params = prof.params(pt)
+        effects = ctx.with_effect(tr.name, params)
+        for (ename, key), d in prof.shift(pt).items():
+            effects[ename][key] = effects[ename].get(key, 0.0) + d
+        new = refit(minus, effects)
+        if tr.candidate.linear:
+            for _ in range(3):
+                p1 = tr.candidate.profile(replace(ctx, q=[e.q for e in new.evals]))
+                params1 = p1.params(p1.estimate())
+                change = max(abs(params1[k] - params[k]) / max(abs(params[k]), 1e-300)
+                             for k in tr.candidate.primary)
+                params = params1
+                effects[tr.name] = dict(params)
+                new = refit(new, effects)
+                if change < 0.01:
+                    break
+        if float(new.costs.sum()) < float(state.costs.sum()):
+            say(f"polished {tr.name}: {tr.candidate.report(params, state.cases)}")
+            state = new
+            if validation is not None:
+                validation = refit(validation, effects)
+    for tr in steps:
+        tr.params = dict(state.effects[tr.name])
+    return state, validation

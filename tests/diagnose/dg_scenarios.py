@@ -1,0 +1,169 @@
+"""Concealed-effect scenarios for the diagnosis tests and its benchmark.
+
+Each scenario is a small campaign (3 currents x 3 frequencies, 3 recorded cycles, 1 kHz) simulated
+by ``rig sim record``'s own code with one effect (or a pair, or none) switched on at a given
+magnitude. The answer key (``true_*`` metadata, the effect settings) is used only to score the
+diagnosis afterwards, never by it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sequences.campaign import Campaign
+from sim.config import SimConfig
+from sim.physics.config import PlantConfig
+from sim.record import record_campaign
+
+ROD_AREA = math.pi * 0.010**2 / 4.0
+PISTON_AREA = math.pi * 0.038**2 / 4.0
+
+# the settings of each effect: realistic (the simulated rig's defaults) and weaker
+MAGNITUDES: dict[str, dict[str, dict[str, Any]]] = {
+    "accumulator": {"realistic": {"pressure_bar": 20.0}, "weak": {"pressure_bar": 8.0}},
+    "inertia": {"realistic": {"mass_kg": 3.0}, "weak": {"mass_kg": 1.0}},
+    "friction": {"realistic": {"force_N": 30.0}, "weak": {"force_N": 12.0}},
+    "thermal_drift": {"realistic": {}, "weak": {"viscosity_per_K": 0.01, "yield_per_K": 0.001}},
+    "field_lag": {"realistic": {"time_constant_ms": 15.0}, "weak": {"time_constant_ms": 6.0}},
+    "remanence": {"realistic": {"fraction": 0.05}, "weak": {"fraction": 0.02}},
+    "compliance": {"realistic": {"stiffness_N_mm": 5000.0},
+                   "weak": {"stiffness_N_mm": 15000.0}},
+    "sensor_delay": {"realistic": {"delay_ms": 1.0}, "weak": {"delay_ms": 0.3}},
+    "backlash": {"realistic": {"gap_mm": 0.2}, "weak": {"gap_mm": 0.08}},
+    # the cap follows the gas charge: a higher charge clips less
+    "cavitation": {"realistic": {}, "weak": {"__accumulator": {"pressure_bar": 21.5}}},
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Effects hidden in a campaign, and how the campaign runs."""
+
+    effects: dict[str, dict[str, Any]]
+    seed: int
+    rate_hz: float = 1000.0
+    record_cycles: int = 3
+    label: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The hidden effects."""
+        return tuple(sorted(self.effects))
+
+
+def single(effect: str, magnitude: str, seed: int) -> Scenario:
+    """One effect at one magnitude."""
+    return Scenario({effect: dict(MAGNITUDES[effect][magnitude])}, seed,
+                    label=f"{effect} ({magnitude}, seed {seed})")
+
+
+def campaign(sc: Scenario, validation: bool = False) -> Campaign:
+    """The campaign a scenario runs: field lag needs current steps, remanence a run order."""
+    data: dict[str, Any] = {
+        "name": "diagnose-validation" if validation else "diagnose-identification",
+        "amplitude_mm": 25.4,
+        "currents_A": [0.25, 0.75] if validation else [0.0, 0.5, 1.0],
+        "frequencies_Hz": [1.5, 2.5] if validation else [1.0, 2.0, 3.0],
+        "settle_cycles": 2, "record_cycles": sc.record_cycles, "cooling_pause_s": 10.0,
+    }
+    if "field_lag" in sc.effects:
+        f = 2.0
+        data["current_steps"] = [
+            {"from_A": 0.0, "to_A": 1.0, "frequency_Hz": f, "duration_s": 1.5},
+            {"from_A": 1.0, "to_A": 0.0, "frequency_Hz": f, "duration_s": 1.5},
+        ]
+        if validation:  # steady tests at the step frequency to interpolate between
+            data["currents_A"] = [0.0, 0.5, 1.0]
+            data["frequencies_Hz"] = [f]
+            data["current_steps"] = [
+                {"from_A": 0.0, "to_A": 0.5, "frequency_Hz": f, "duration_s": 1.5},
+                {"from_A": 1.0, "to_A": 0.5, "frequency_Hz": f, "duration_s": 1.5}]
+    if not validation:
+        data.update(sc.extra)
+    elif "cavitation" in sc.effects:  # a validation set must reach the cap to show it
+        data["currents_A"] = [0.75, 1.0]
+        data["frequencies_Hz"] = [2.5, 3.0]
+    if "remanence" in sc.effects:
+        data.update(order="reference", reference_every=2, reference_current_A=0.0,
+                    reference_frequency_Hz=2.0 if not validation else 1.5)
+        if validation:
+            data["currents_A"] = [0.0, 0.5, 1.0]
+    return Campaign.model_validate(data)
+
+
+def sim_config(sc: Scenario) -> SimConfig:
+    """The simulated rig with the scenario's effects on (other settings default)."""
+    plant: dict[str, Any] = {}
+    for name, settings in sc.effects.items():
+        own = {k: v for k, v in settings.items() if not k.startswith("__")}
+        plant[name] = {"enabled": True, **own}
+        for k, v in settings.items():
+            if k.startswith("__"):
+                plant.setdefault(k[2:], {}).update(v)
+    return SimConfig(seed=sc.seed, record={"sample_rate_Hz": sc.rate_hz},
+                     plant=PlantConfig.model_validate(plant))
+
+
+def record(sc: Scenario, out: Path, validation: bool = False) -> Path:
+    """Simulate the scenario's campaign into ``out`` (a folder of recording CSVs)."""
+    cfg = sim_config(sc)
+    if validation:
+        cfg = cfg.model_copy(update={"seed": sc.seed + 1000})
+    record_campaign(campaign(sc, validation), cfg, out)
+    return out
+
+
+def truth(sc: Scenario) -> dict[str, dict[str, float]]:
+    """The hidden parameters in the diagnosis' reported units (for scoring only)."""
+    cfg = sim_config(sc).plant
+    out: dict[str, dict[str, float]] = {}
+    acc = cfg.accumulator
+    pabs = (acc.pressure_bar + acc.atmosphere_bar) * 1e5
+    V = acc.gas_volume_cm3 * 1e-6
+    n = acc.polytropic_index
+    for name in sc.effects:
+        if name == "accumulator":
+            out[name] = {"stiffness_N_mm": n * pabs * ROD_AREA**2 / V * 1e-3}
+        elif name == "inertia":
+            out[name] = {"mass_kg": cfg.inertia.mass_kg}
+        elif name == "friction":
+            out[name] = {"force_N": cfg.friction.force_N}
+        elif name == "thermal_drift":
+            out[name] = {"viscosity_per_K": cfg.thermal_drift.viscosity_per_K}
+        elif name == "field_lag":
+            out[name] = {"time_constant_ms": cfg.field_lag.time_constant_ms}
+        elif name == "remanence":
+            out[name] = {"fraction": cfg.remanence.fraction}
+        elif name == "compliance":
+            out[name] = {"stiffness_N_mm": cfg.compliance.stiffness_N_mm}
+        elif name == "sensor_delay":
+            out[name] = {"delay_ms": cfg.sensor_delay.delay_ms}
+        elif name == "backlash":
+            out[name] = {"gap_mm": cfg.backlash.gap_mm}
+        elif name == "cavitation":
+            pv = cfg.cavitation.vapour_pressure_bar * 1e5
+            out[name] = {"cap_N": (pabs - pv) * (PISTON_AREA - ROD_AREA)}
+    return out
+
+
+# relative tolerances on the recovered parameters: (low, high) bounds of found / true
+TOLERANCE: dict[str, tuple[str, float, float]] = {
+    "accumulator": ("stiffness_N_mm", 0.85, 1.15),
+    "inertia": ("mass_kg", 0.9, 1.1),
+    "friction": ("force_N", 0.8, 1.2),
+    # a weak drift over one analysed cycle, and the yield coefficient folded into this one
+    "thermal_drift": ("viscosity_per_K", 0.7, 1.45),
+    "field_lag": ("time_constant_ms", 0.8, 1.2),
+    "remanence": ("fraction", 0.65, 1.35),
+    # errors in variables (the rod velocity comes from differentiating the measured force)
+    # bias the series stiffness high
+    "compliance": ("stiffness_N_mm", 0.8, 1.8),
+    "sensor_delay": ("delay_ms", 0.9, 1.1),
+    # the unloaded rod creeps while the gap is open: the effective gap is longer or shorter
+    "backlash": ("gap_mm", 0.6, 1.6),
+    "cavitation": ("cap_N", 0.95, 1.05),
+}

@@ -1,0 +1,103 @@
+"""rig diagnose on concealed data: every effect hidden in turn is named, recovered and validated.
+
+Each test simulates a small campaign with ``rig sim record``'s own code (3 currents x 3
+frequencies, 3 recorded cycles, 1 kHz, seeded sensor noise) with one effect on, at the
+simulated rig's default magnitude ("realistic") and at a weaker one, plus a validation campaign
+(0.25/0.75 A x 1.5/2.5 Hz, another seed). The diagnosis never reads the answer key; the tests
+compare with it afterwards. The method was developed on seeds 1-13; these use seeds 21-60.
+
+Asserted per effect: the diagnosis names exactly that effect; the recovered parameter lies within
+the tolerance of ``dg_scenarios.TOLERANCE`` (found / true: accumulator stiffness +-15 %, inertia
+mass +-10 %, friction force +-20 %, thermal viscosity coefficient 0.7-1.45x (the yield
+coefficient folds in), field-lag time constant +-20 %, remanent fraction +-35 %, compliance
+stiffness 0.8-1.8x, delay +-10 %, backlash gap 0.6-1.6x, cavitation cap +-5 %); the validation
+force error falls (for remanence, which a per-test refit absorbs, the validation *prediction*
+error from interpolated parameters falls).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from dg_scenarios import MAGNITUDES, TOLERANCE, Scenario, record, single, truth
+
+from rig.diagnose.cases import load_cases
+from rig.diagnose.run import diagnose
+
+pytestmark = pytest.mark.timeout(600)
+
+EFFECTS = tuple(MAGNITUDES)
+SEEDS = {(e, m): 21 + 2 * i + (1 if m == "weak" else 0)
+         for i, e in enumerate(EFFECTS) for m in ("realistic", "weak")}
+
+
+def run(sc: Scenario, tmp: Path, validation: bool = True) -> dict[str, Any]:
+    ident = record(sc, tmp / "ident")
+    val = record(sc, tmp / "val", validation=True) if validation else None
+    d = diagnose(load_cases([ident]), load_cases([val]) if val else None)
+    return d.to_json()
+
+
+@pytest.mark.parametrize("magnitude", ["realistic", "weak"])
+@pytest.mark.parametrize("effect", EFFECTS)
+def test_hidden_effect_is_named_recovered_and_validated(
+    tmp_path: Path, effect: str, magnitude: str
+) -> None:
+    sc = single(effect, magnitude, SEEDS[(effect, magnitude)])
+    rep = run(sc, tmp_path)
+    names = [e["name"] for e in rep["effects"]]
+    assert names == [effect], (names, rep["rejected"])
+    key, lo, hi = TOLERANCE[effect]
+    found = rep["effects"][0]["parameters"][key]
+    true = truth(sc)[effect][key]
+    assert lo <= found / true <= hi, (key, found, true)
+    base, fin = rep["baseline"], rep["final"]
+    assert fin["force_error"] <= base["force_error"] + 1e-12
+    if effect == "remanence":
+        assert fin["validation_prediction_error"] < base["validation_prediction_error"]
+    else:
+        assert fin["validation_force_error"] < base["validation_force_error"]
+
+
+@pytest.mark.parametrize("seed", [51, 52, 53])
+def test_effect_free_campaigns_name_nothing(tmp_path: Path, seed: int) -> None:
+    rep = run(Scenario({}, seed), tmp_path, validation=False)
+    assert rep["effects"] == [], [e["name"] for e in rep["effects"]]
+    reasons = {n["effect"] for n in rep["not_identifiable"]}
+    # constant current and an ascending run order: the data cannot show these two
+    assert {"field_lag", "remanence"} <= reasons
+    assert rep["final"]["force_error"] == pytest.approx(rep["baseline"]["force_error"])
+
+
+def test_effect_free_steps_and_reference_order_name_nothing(tmp_path: Path) -> None:
+    # the campaign layouts that can show field lag and remanence, with neither hidden
+    sc = Scenario({"field_lag": {"enabled": False}, "remanence": {"enabled": False}}, 54)
+    rep = run(sc, tmp_path, validation=False)
+    assert rep["effects"] == [], [e["name"] for e in rep["effects"]]
+    assert rep["baseline"]["step_tests"] == 2
+    tried = {r["name"] for r in rep["rejected"]}
+    assert {"field_lag", "remanence"} <= tried
+
+
+def test_a_pair_of_effects_is_found(tmp_path: Path) -> None:
+    sc = Scenario({"accumulator": dict(MAGNITUDES["accumulator"]["realistic"]),
+                   "sensor_delay": dict(MAGNITUDES["sensor_delay"]["realistic"])}, 55)
+    rep = run(sc, tmp_path)
+    found = {e["name"]: e["parameters"] for e in rep["effects"]}
+    assert set(found) == {"accumulator", "sensor_delay"}, list(found)
+    for name in found:
+        key, lo, hi = TOLERANCE[name]
+        assert lo <= found[name][key] / truth(sc)[name][key] <= hi, (name, found[name])
+    assert rep["final"]["validation_force_error"] < rep["baseline"]["validation_force_error"]
+
+
+def test_spring_and_mass_at_one_frequency_are_not_identifiable(tmp_path: Path) -> None:
+    sc = Scenario({"accumulator": dict(MAGNITUDES["accumulator"]["realistic"])}, 56,
+                  extra={"frequencies_Hz": [2.0]})
+    rep = run(sc, tmp_path, validation=False)
+    assert rep["effects"] == []
+    blocked = {n["effect"]: n["reason"] for n in rep["not_identifiable"]}
+    assert "one drive frequency" in blocked["accumulator"]
+    assert "one drive frequency" in blocked["inertia"]
