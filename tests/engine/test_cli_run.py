@@ -31,9 +31,10 @@ cooling_pause_s = 0.5
 
 
 def lenient_rig(tmp_path: Path) -> Path:
-    """The default rig with a 3 s watchdog (the tests share a busy machine)."""
-    text = dump_rig_config(default_rig_config()).replace("timeout_s = 0.5\n\n[actuator.fault",
-                                                         "timeout_s = 3.0\n\n[actuator.fault")
+    """The default rig with a 3 s watchdog and 3 s reply timeouts (the tests share a busy
+    machine: a 0.5 s reply timeout can expire while the emulator thread waits for a core)."""
+    text = dump_rig_config(default_rig_config()).replace("timeout_s = 0.5\n", "timeout_s = 3.0\n")
+    assert "timeout_s = 0.5" not in text
     p = tmp_path / "rig.toml"
     p.write_text(text)
     return p

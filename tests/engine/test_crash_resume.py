@@ -142,9 +142,9 @@ def fingerprint(v: Any) -> dict[str, Any]:
 def test_sigkill_at_random_points_then_resume(server: ForkServer, tmp_path: Path) -> None:
     camp = tmp_path / "crash.toml"
     camp.write_text(CAMPAIGN)
-    rig = tmp_path / "rig.toml"  # the simulated rig with a lenient watchdog (busy machine)
+    rig = tmp_path / "rig.toml"  # lenient watchdog and reply timeouts (busy machine)
     rig.write_text(dump_rig_config(default_rig_config()).replace(
-        "timeout_s = 0.5\n\n[actuator.fault", "timeout_s = 3.0\n\n[actuator.fault"))
+        "timeout_s = 0.5\n", "timeout_s = 3.0\n"))
     sim = tmp_path / "sim.toml"
     sim.write_text("seed = 1\n")
     common = ["--plain", "--sim", str(sim), "--rig", str(rig), "--fitter", "thread"]
