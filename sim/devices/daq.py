@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 import select
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,7 +27,7 @@ import numpy as np
 from drivers.daqframe import encode_frames, frame_size
 from rig.config import DaqChannel
 from sim.devices.config import DaqFaults, DaqSimConfig
-from sim.devices.pty import PtyPort
+from sim.devices.pty import EmulatorLoop, PtyPort
 from sim.devices.world import SimWorld
 
 __all__ = ["DaqEmulator"]
@@ -50,7 +49,7 @@ class _Truth:
         return np.concatenate(self.seq), np.concatenate(self.values)
 
 
-class DaqEmulator:
+class DaqEmulator(EmulatorLoop):
     """The simulated DAQ, on its own thread."""
 
     def __init__(self, port: PtyPort, world: SimWorld, channels: Sequence[DaqChannel],
@@ -80,29 +79,7 @@ class DaqEmulator:
         self._stalled_done = False
         self._down_until = 0.0
         self._disconnected_done = False
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._main, name="sim-daq", daemon=True)
-
-    # ------------------------------------------------------------------ lifecycle
-
-    def start(self) -> None:
-        """Start the emulator thread."""
-        self._thread.start()
-
-    def close(self) -> None:
-        """Stop the thread and hang up the pseudo-terminal."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5.0)
-        self.port.close()
-
-    def _main(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self._step()
-        except BaseException as err:  # reported to tests/serve, never raised in the thread
-            self.error = err
+        self._init_loop("sim-daq")
 
     # ------------------------------------------------------------------ the loop
 

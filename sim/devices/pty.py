@@ -12,6 +12,7 @@ import fcntl
 import os
 import struct
 import termios
+import threading
 import tty
 from pathlib import Path
 
@@ -76,3 +77,39 @@ class PtyPort:
     def close(self) -> None:
         """Hang up for good."""
         self.hangup()
+
+
+class EmulatorLoop:
+    """The thread of a serial device emulator: it calls ``_step`` until :meth:`close`.
+
+    An exception in the thread ends it and is kept in ``error`` (tests and ``rig sim serve``
+    report it); it is never raised inside the thread.
+    """
+
+    port: PtyPort
+
+    def _init_loop(self, name: str) -> None:
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
+
+    def start(self) -> None:
+        """Start the emulator thread."""
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the thread and hang up the pseudo-terminal."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5.0)
+        self.port.close()
+
+    def _main(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._step()
+        except BaseException as err:  # reported to tests/serve, never raised in the thread
+            self.error = err
+
+    def _step(self) -> None:
+        raise NotImplementedError

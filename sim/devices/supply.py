@@ -22,12 +22,11 @@ from __future__ import annotations
 
 import os
 import select
-import threading
 import time
 from collections import deque
 
 from sim.devices.config import SupplyFaults, SupplySimConfig
-from sim.devices.pty import PtyPort
+from sim.devices.pty import EmulatorLoop, PtyPort
 from sim.devices.world import SimWorld
 
 __all__ = ["SupplyEmulator"]
@@ -44,7 +43,7 @@ _ALIASES = {
 }
 
 
-class SupplyEmulator:
+class SupplyEmulator(EmulatorLoop):
     """The simulated coil supply, on its own thread."""
 
     def __init__(self, port: PtyPort, world: SimWorld, config: SupplySimConfig) -> None:
@@ -61,27 +60,7 @@ class SupplyEmulator:
         self._inbuf = b""
         self._silent_until = 0.0
         self._down_until = 0.0
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._main, name="sim-supply", daemon=True)
-
-    def start(self) -> None:
-        """Start the emulator thread."""
-        self._thread.start()
-
-    def close(self) -> None:
-        """Stop the thread and hang up the pseudo-terminal."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5.0)
-        self.port.close()
-
-    def _main(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self._step()
-        except BaseException as err:  # reported to tests/serve, never raised in the thread
-            self.error = err
+        self._init_loop("sim-supply")
 
     def _step(self) -> None:
         if not self.port.up:
