@@ -450,6 +450,18 @@ class Accumulator(Candidate):
                          ("k", "k2"), np.array([0.0, -1.0e8]), np.array([1.0e6, 1.0e8]))
         return linear_profile(ctx, [qp], ["gas spring"])
 
+    def bound_problem(self, p: Mapping[str, float]) -> str | None:
+        """Stiffness positive, and a gas charge above the atmosphere."""
+        msg = super().bound_problem(p)
+        if msg:
+            return msg
+        gas = gas_from_spring(p["k"], p.get("k2", 0.0))
+        if gas["pressure_bar"] < 0.3:
+            return (f"the spring implies a gas charge of {gas['pressure_bar']:.2f} bar (gauge, "
+                    f"{gas['gas_volume_cm3']:.3g} cm^3): an accumulator is charged above the "
+                    "atmosphere")
+        return None
+
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """Stiffness, quadratic term and the equivalent gas data (n = 1.4, 10 mm rod)."""
         out = super().report(p, cases)

@@ -421,6 +421,36 @@ def fit_remanence(cases: Sequence[Case], q: Sequence[Array], seed: int = 0) -> R
     return fit
 
 
+def law_prediction_error(
+    ident: Sequence[Case], q: Sequence[Array], targets: Sequence[Case], tq: Sequence[Array],
+    r: float,
+) -> float:
+    """Relative RMS error of the yield-force law (fitted on ``ident``) on the ``targets``' Fc.
+
+    The law is the one remanence is judged by (a polynomial in the effective current times a
+    power of the frequency); each set uses its own run history for the effective current.
+    """
+    pk_i, pk_t = peak_history(ident), peak_history(targets)
+    Ii = np.array([abs(c.current_a or 0.0) for c in ident])
+    It = np.array([abs(c.current_a or 0.0) for c in targets])
+    if r > 0 and pk_i is not None and pk_t is not None:
+        Ii = effective_current(Ii, pk_i, r)
+        It = effective_current(It, pk_t, r)
+    fi = np.array([c.frequency_hz for c in ident])
+    ft = np.array([c.frequency_hz for c in targets])
+    yi = np.array([float(qq[3]) for qq in q])
+    yt = np.array([float(qq[3]) for qq in tq])
+    deg = int(min(3, len({round(float(i), 2) for i in np.abs([c.current_a or 0.0
+                                                                 for c in ident])}) - 1))
+    I_all = np.concatenate([Ii, It])
+    f_all = np.concatenate([fi, ft])
+    y_all = np.concatenate([yi, yt])
+    w = np.concatenate([np.ones(len(yi)), np.zeros(len(yt))])
+    pred = np.array([_law_predict(I_all, f_all, y_all, deg, w, len(yi) + k)
+                     for k in range(len(yt))])
+    return float(np.sqrt(np.mean((pred / yt - 1.0) ** 2)))
+
+
 # ----------------------------------------------------------------------------- prediction
 
 

@@ -201,15 +201,19 @@ def diagnose(
         rf = laws.fit_remanence(end.cases, [e.q for e in end.evals], seed)
         ev = dict(rf.evidence)
         if vend is not None and vend.cases and laws.peak_history(vend.cases) is not None:
-            p0 = laws.predict_tests(end.cases, [e.q for e in end.evals], vend.cases,
-                                    end.effects, 0.0)
-            p1 = laws.predict_tests(end.cases, [e.q for e in end.evals], vend.cases,
-                                    end.effects, rf.r)
-            ev["validation"] = {"prediction_error_before": _mean(p0),
+            # held out: the yield-force law with and without r predicts the validation tests
+            iq = [e.q for e in end.evals]
+            vq = [e.q for e in vend.evals]
+            le0 = laws.law_prediction_error(end.cases, iq, vend.cases, vq, 0.0)
+            le1 = laws.law_prediction_error(end.cases, iq, vend.cases, vq, rf.r)
+            p0 = laws.predict_tests(end.cases, iq, vend.cases, end.effects, 0.0)
+            p1 = laws.predict_tests(end.cases, iq, vend.cases, end.effects, rf.r)
+            ev["validation"] = {"yield_law_error_before": le0, "yield_law_error_after": le1,
+                                "prediction_error_before": _mean(p0),
                                 "prediction_error_after": _mean(p1)}
-            m0, m1 = _mean(p0), _mean(p1)
-            if m0 is not None and m1 is not None and not m1 < m0:
-                rf.reasons.append("validation: predicting the validation tests does not improve")
+            if not le1 < le0:
+                rf.reasons.append("validation: the yield-force law does not predict the "
+                                  "validation tests better")
                 rf.accepted = False
         say(f"  remanence      dBIC {ev['delta_bic']:10.1f}  "
             f"{'accepted' if rf.accepted else 'rejected: ' + '; '.join(rf.reasons)}")

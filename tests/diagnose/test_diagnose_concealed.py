@@ -11,8 +11,9 @@ the tolerance of ``dg_scenarios.TOLERANCE`` (found / true: accumulator stiffness
 mass +-10 %, friction force +-20 %, thermal viscosity coefficient 0.7-1.45x (the yield
 coefficient folds in), field-lag time constant +-20 %, remanent fraction +-35 %, compliance
 stiffness 0.8-1.8x, delay +-10 %, backlash gap 0.6-1.6x, cavitation cap +-5 %); the validation
-force error falls (for remanence, which a per-test refit absorbs, the validation *prediction*
-error from interpolated parameters falls).
+force error falls (for remanence, which a per-test refit absorbs by construction, the yield-force
+law fitted on the identification tests predicts the validation tests' yield forces at least twice
+as well with the remanence as without).
 """
 
 from __future__ import annotations
@@ -56,7 +57,8 @@ def test_hidden_effect_is_named_recovered_and_validated(
     base, fin = rep["baseline"], rep["final"]
     assert fin["force_error"] <= base["force_error"] + 1e-12
     if effect == "remanence":
-        assert fin["validation_prediction_error"] < base["validation_prediction_error"]
+        val = rep["effects"][0]["evidence"]["validation"]
+        assert val["yield_law_error_after"] < 0.5 * val["yield_law_error_before"], val
     else:
         assert fin["validation_force_error"] < base["validation_force_error"]
 

@@ -1,0 +1,157 @@
+"""Benchmark of ``rig diagnose``: timing on a 54-test campaign, and the confusion table.
+
+    python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
+                                        [--skip-table] [--json OUT]
+
+**Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
+``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
+delay hidden (1 ms), then read and diagnosed (baseline NVEP per test, every candidate, the
+evidence). Printed against the target of the issue (60 s) and against ``rig fit``'s NVEP fits
+of the same recordings (the baseline the diagnosis starts from), with the ratios.
+
+**Confusion table.** Every effect hidden in turn, at the simulated rig's default magnitude and
+at a weaker one, over ``--seeds`` seeds, plus effect-free campaigns (twice as many seeds), on
+the small campaigns of the tests (3 currents x 3 frequencies, 3 recorded cycles, 1 kHz; current
+steps for field lag, a reference run order for remanence; validation campaign 2 x 2 on another
+seed). Rows: the effect hidden; columns: the effects named (a run may name several or none).
+The seeds differ from the ones the method was developed on (1-13) and from the tests' (21-61).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "diagnose"))
+
+import dg_scenarios as S  # noqa: E402
+
+from rig.analysis.pipeline import analyse_recording  # noqa: E402
+from rig.diagnose.cases import load_cases  # noqa: E402
+from rig.diagnose.run import EFFECT_NAMES, diagnose  # noqa: E402
+from rig.recording import read_recordings  # noqa: E402
+from sequences.campaign import load_campaign  # noqa: E402
+from sim.config import SimConfig  # noqa: E402
+from sim.physics.config import PlantConfig  # noqa: E402
+from sim.record import record_campaign  # noqa: E402
+
+TARGET_S = 60.0
+
+
+def timing(tmp: Path) -> dict[str, Any]:
+    """Diagnose the 54-test Table 1 campaign with a hidden 1 ms delay."""
+    camp = load_campaign(ROOT / "sequences" / "identification.toml")
+    cfg = SimConfig(seed=7, plant=PlantConfig.model_validate(
+        {"sensor_delay": {"enabled": True, "delay_ms": 1.0}}))
+    out = tmp / "table1"
+    record_campaign(camp, cfg, out)
+    t0 = time.perf_counter()
+    recs = read_recordings([out])
+    for r in recs:
+        analyse_recording(r, ("hysteretic_biviscous", "nvep"))
+    t_fit = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cases = load_cases([out])
+    t_load = time.perf_counter() - t0
+    d = diagnose(cases)
+    t_total = time.perf_counter() - t0
+    return {"tests": len(cases), "samples": int(sum(c.n for c in cases)),
+            "rig_fit_s": t_fit, "load_and_baseline_s": t_load, "diagnose_total_s": t_total,
+            "named": [e["name"] for e in d.effects],
+            "parameters": [e["parameters"] for e in d.effects],
+            "force_error_before": d.baseline["force_error"],
+            "force_error_after": d.final["force_error"]}
+
+
+def confusion(seeds: list[int], tmp: Path) -> dict[str, Any]:
+    """Hide each effect (two magnitudes, each seed) and count what the diagnosis names."""
+    rows: dict[str, dict[str, int]] = {}
+    runs = []
+    scenarios: list[tuple[str, S.Scenario]] = []
+    for e in S.MAGNITUDES:
+        for mag in ("realistic", "weak"):
+            for s in seeds:
+                scenarios.append((f"{e} ({mag})", S.single(e, mag, s)))
+    null_seeds = [s + 500 for s in seeds] + [s + 600 for s in seeds]
+    for s in null_seeds:
+        scenarios.append(("none", S.Scenario({}, s)))
+    for k, (row, sc) in enumerate(scenarios):
+        work = tmp / f"run{k}"
+        ident = S.record(sc, work / "ident")
+        val = S.record(sc, work / "val", validation=True)
+        t0 = time.perf_counter()
+        d = diagnose(load_cases([ident]), load_cases([val]))
+        dt = time.perf_counter() - t0
+        named = [e["name"] for e in d.effects]
+        counts = rows.setdefault(row, {"runs": 0})
+        counts["runs"] += 1
+        for n in named or ["(none)"]:
+            counts[n] = counts.get(n, 0) + 1
+        rec = {"hidden": row, "seed": sc.seed, "named": named, "time_s": dt,
+               "parameters": {e["name"]: e["parameters"] for e in d.effects},
+               "truth": S.truth(sc)}
+        runs.append(rec)
+        print(f"  {row:26s} seed {sc.seed:4d}: {', '.join(named) or '(none)':30s} {dt:5.1f} s",
+              flush=True)
+    return {"rows": rows, "runs": runs}
+
+
+def table(rows: dict[str, dict[str, int]]) -> str:
+    """The confusion table in Markdown."""
+    cols = [*EFFECT_NAMES, "(none)"]
+    short = {"accumulator": "acc", "inertia": "inert", "friction": "fric",
+             "thermal_drift": "therm", "field_lag": "lag", "remanence": "reman",
+             "compliance": "compl", "sensor_delay": "delay", "backlash": "backl",
+             "cavitation": "cavit", "(none)": "none"}
+    out = ["| hidden \\ named | runs | " + " | ".join(short[c] for c in cols) + " |",
+           "|---|---|" + "---|" * len(cols)]
+    for row, counts in rows.items():
+        cells = [str(counts.get(c, 0)) if counts.get(c, 0) else "." for c in cols]
+        out.append(f"| {row} | {counts['runs']} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=3, help="seeds per effect and magnitude")
+    ap.add_argument("--first-seed", type=int, default=101)
+    ap.add_argument("--skip-timing", action="store_true")
+    ap.add_argument("--skip-table", action="store_true")
+    ap.add_argument("--json", metavar="OUT", help="write every figure and run as JSON")
+    args = ap.parse_args()
+    doc: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        if not args.skip_timing:
+            print("timing: Table 1 campaign (54 tests, 2 kHz, 5 recorded cycles), 1 ms delay "
+                  "hidden")
+            t = timing(tmp)
+            doc["timing"] = t
+            print(f"  tests {t['tests']}, samples analysed {t['samples']}")
+            print(f"  rig fit (NVEP per test, the baseline)  {t['rig_fit_s']:7.1f} s")
+            print(f"  rig diagnose, load + baseline fits     {t['load_and_baseline_s']:7.1f} s")
+            print(f"  rig diagnose, total                    {t['diagnose_total_s']:7.1f} s   "
+                  f"target {TARGET_S:.0f} s   ratio {t['diagnose_total_s'] / TARGET_S:.2f}   "
+                  f"vs rig fit {t['diagnose_total_s'] / t['rig_fit_s']:.1f}x")
+            print(f"  named {t['named']} {t['parameters']}; force error "
+                  f"{100 * t['force_error_before']:.2f} % -> {100 * t['force_error_after']:.2f} %")
+        if not args.skip_table:
+            seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+            print(f"confusion table: seeds {seeds} (effect-free: twice as many)")
+            c = confusion(seeds, tmp)
+            doc["confusion"] = c
+            print()
+            print(table(c["rows"]))
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
