@@ -7,12 +7,12 @@ import csv
 import io
 import json
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from rig.errors import InputError, RecordingError
+from rig.files import write_text_atomic
 
 
 def register(sub: Any) -> None:
@@ -70,18 +70,6 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
-def _write_atomic(path: str, text: str, force: bool) -> None:
-    p = Path(path)
-    if p.exists() and not force:
-        raise InputError(f"{path}: already exists (use --force to overwrite)")
-    tmp = p.with_name(p.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
-    except OSError as err:
-        raise InputError(f"{path}: cannot be written ({err.strerror})") from None
-
-
 def analyse_paths(
     paths: list[str], models: tuple[str, ...], offset: bool
 ) -> tuple[list[Any], list[dict[str, str]]]:
@@ -118,9 +106,9 @@ def run(args: argparse.Namespace) -> int:
     if args.validate:
         doc["validation"] = validation(tests, args.validate, models, not args.no_offset)
     if args.json:
-        _write_atomic(args.json, json.dumps(_json_safe(doc), indent=1) + "\n", args.force)
+        write_text_atomic(args.json, json.dumps(_json_safe(doc), indent=1) + "\n", args.force)
     if args.csv:
-        _write_atomic(args.csv, results_csv(tests), args.force)
+        write_text_atomic(args.csv, results_csv(tests), args.force)
     if not args.quiet:
         print_table(tests, models, skipped, doc.get("validation"))
     if args.summary:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 
 from rig.diagnose.run import Diagnosis
 from rig.errors import InputError
+from rig.files import write_text_atomic
 
 Array = np.ndarray
 
@@ -50,15 +50,7 @@ def json_safe(obj: Any) -> Any:
 
 def write_text(path: str | Path, text: str, force: bool) -> None:
     """Write a file atomically; refuse to overwrite unless ``force``."""
-    p = Path(path)
-    if p.exists() and not force:
-        raise InputError(f"{path}: already exists (use --force to overwrite)")
-    tmp = p.with_name(p.name + ".tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
-    except OSError as err:
-        raise InputError(f"{path}: cannot be written ({err.strerror})") from None
+    write_text_atomic(path, text, force)
 
 
 def json_text(d: Diagnosis) -> str:
