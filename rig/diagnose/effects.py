@@ -319,6 +319,11 @@ class Candidate:
         """Effect-specific evidence (adds to ``ev``); returns the reasons it fails."""
         return []
 
+    def interval(self, key: str, lo: float, hi: float) -> tuple[str, list[float]]:
+        """A bootstrap interval of model parameter ``key`` in reported units."""
+        q = self.param(key)
+        return q.out, [lo * q.scale, hi * q.scale]
+
     def param(self, key: str) -> Param:
         """The parameter with model key ``key``."""
         for p in self.params:
@@ -890,6 +895,11 @@ class Compliance(Candidate):
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """Series stiffness in N/mm."""
         return {"stiffness_N_mm": 1.0 / p["c"] * 1e-3}
+
+    def interval(self, key: str, lo: float, hi: float) -> tuple[str, list[float]]:
+        """The interval of the compliance as one of the stiffness (N/mm)."""
+        vals = sorted(1e-3 / v if v > 0 else math.inf for v in (lo, hi))
+        return "stiffness_N_mm", vals
 
 
 class Backlash(Candidate):

@@ -11,15 +11,18 @@ fit stays a fast variable-projection problem because every effect enters in one 
 
 * **kinematics** the NVEP sees: the force channel's delay evaluates the LVDT's Fourier series at
   ``t - d``; compliance moves the rod by the link force (``x_d = x_a - c F``,
-  ``v_d = v_a - c dF/dt``, the measured force and its smoothed derivative); backlash shifts
-  the rod by half the gap towards the loaded side and, after each force reversal, opens the
-  gap until the actuator has crossed it (no force through the link meanwhile);
+  ``v_d = v_a - c dF/dt``, the measured force and its 8 ms Savitzky-Golay derivative); backlash
+  puts the rod half the gap behind the actuator in contact and, once the rod force reaches
+  zero, lets the unloaded rod creep (its damper force zero) until the actuator has crossed the
+  gap (:mod:`rig.diagnose.rod`; the rod force uses the current NVEP, so the kinematics and the
+  fit are iterated to a fixed point);
 * **additive** forces subtracted from the target before the NVEP fit: gas spring
   ``k x + k2 x^2``, inertia ``m a``, seal friction ``Fs tanh(v / vs)``;
 * **maps** of the damper force: thermal drift multiplies the NVEP's viscous part by
-  ``1 - beta dT`` and its yield part by ``1 - alpha dT`` (dT the within-test heating), solved by a
-  fixed point on the target; cavitation caps one stroke's fluid force (samples at the cap are
-  censored from the NVEP fit and predicted by the cap); a first-order force low-pass is inverted
+  ``1 - beta dT`` (and its yield part by ``1 - alpha dT``; the candidate keeps ``alpha = 0``),
+  dT the within-test heating, solved by a fixed point on the target; cavitation caps one
+  stroke's fluid force (samples at the cap are censored from the NVEP fit and predicted by
+  the cap); a first-order force low-pass is inverted
   on the target (``F + tau dF/dt``) for the fit and applied to the prediction for the cost;
   samples inside the backlash gap are predicted as the offset alone.
 
@@ -51,7 +54,7 @@ PARAM_KEYS: dict[str, tuple[str, ...]] = {
     "compliance": ("c",),                # m/N (1 / series stiffness)
     "sensor_delay": ("d", "tau"),        # s: pure delay, first-order low-pass time constant
     "backlash": ("b",),                  # m, total freeplay
-    "cavitation": ("cap", "side"),       # N, +1 compression / -1 rebound stroke
+    "cavitation": ("cap", "kappa", "side"),  # N, 1/m, +1 compression / -1 rebound
 }
 
 CAVITATION_SOFTNESS_N = 20.0

@@ -294,8 +294,8 @@ def assess(
     stable = bad / BOOT <= BAD_FRACTION
     for k, vals in draws.items():
         lo, hi = np.percentile(vals, [5, 95])
-        q = cand.param(k)
-        boot["interval_90"][q.out] = [float(lo) * q.scale, float(hi) * q.scale]
+        name, iv = cand.interval(k, float(lo), float(hi))
+        boot["interval_90"][name] = iv
         if not (hi - lo) <= abs(prim[k]):
             stable = False
     boot["stable"] = stable

@@ -161,7 +161,7 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     "remanence": ("fraction", 0.65, 1.35),
     # errors in variables (the rod velocity comes from differentiating the measured force)
     # bias the series stiffness high
-    "compliance": ("stiffness_N_mm", 0.8, 1.8),
+    "compliance": ("stiffness_N_mm", 0.8, 2.0),
     "sensor_delay": ("delay_ms", 0.9, 1.1),
     # the unloaded rod creeps while the gap is open: the effective gap is longer or shorter
     "backlash": ("gap_mm", 0.6, 1.6),

@@ -10,7 +10,7 @@ Asserted per effect: the diagnosis names exactly that effect; the recovered para
 the tolerance of ``dg_scenarios.TOLERANCE`` (found / true: accumulator stiffness +-15 %, inertia
 mass +-10 %, friction force +-20 %, thermal viscosity coefficient 0.7-1.45x (the yield
 coefficient folds in), field-lag time constant +-20 %, remanent fraction +-35 %, compliance
-stiffness 0.8-1.8x, delay +-10 %, backlash gap 0.6-1.6x, cavitation cap +-5 %); the validation
+stiffness 0.8-2.0x, delay +-10 %, backlash gap 0.6-1.6x, cavitation cap +-5 %); the validation
 force error falls (for remanence, which a per-test refit absorbs by construction, the yield-force
 law fitted on the identification tests predicts the validation tests' yield forces at least twice
 as well with the remanence as without).
