@@ -338,7 +338,33 @@ def _outcome(job: FitJob, fields: dict[str, Any] | None, compute_s: float,
     return FitOutcome(job, rec, None, compute_s)
 
 
-class ThreadFitter:
+class _FitResults:
+    """What both fitters share: the queue of finished fits and the count still outstanding."""
+
+    _done: queue.Queue[FitOutcome]
+    _outstanding: dict[str, int]
+    _lock: threading.Lock
+
+    def poll(self) -> list[FitOutcome]:
+        """Every result ready now."""
+        out: list[FitOutcome] = []
+        while True:
+            try:
+                r = self._done.get_nowait()
+            except queue.Empty:
+                break
+            with self._lock:
+                self._outstanding[r.job.test_id] -= 1
+            out.append(r)
+        return out
+
+    def outstanding(self, test_id: str) -> int:
+        """Fits of ``test_id`` submitted and not yet handed back by :meth:`poll`."""
+        with self._lock:
+            return self._outstanding.get(test_id, 0)
+
+
+class ThreadFitter(_FitResults):
     """Fits cycles in one worker thread; :meth:`poll` hands back what is done."""
 
     def __init__(self, models: Sequence[str] = ONLINE_MODELS,
@@ -370,24 +396,6 @@ class ThreadFitter:
             self._outstanding[job.test_id] = self._outstanding.get(job.test_id, 0) + 1
         self._jobs.put(job)
 
-    def poll(self) -> list[FitOutcome]:
-        """Every result ready now."""
-        out: list[FitOutcome] = []
-        while True:
-            try:
-                r = self._done.get_nowait()
-            except queue.Empty:
-                break
-            with self._lock:
-                self._outstanding[r.job.test_id] -= 1
-            out.append(r)
-        return out
-
-    def outstanding(self, test_id: str) -> int:
-        """Fits of ``test_id`` submitted and not yet handed back by :meth:`poll`."""
-        with self._lock:
-            return self._outstanding.get(test_id, 0)
-
     def close(self) -> None:
         """Stop the worker (a fit in progress is finished first, at most a few seconds)."""
         self._jobs.put(None)
@@ -412,7 +420,7 @@ def _fit_worker(conn: Any, models: tuple[str, ...]) -> None:
             conn.send((key, None, 0.0, f"{type(err).__name__}: {err}"))
 
 
-class ProcessFitter:
+class ProcessFitter(_FitResults):
     """Fits cycles in one worker process (its own interpreter: no GIL shared with acquisition).
 
     Jobs go over a pipe from a sender thread (so a busy worker never blocks the engine) and
@@ -498,24 +506,6 @@ class ProcessFitter:
             self._next += 1
             self._jobs[key] = job
         self._send.put((key, job.t, job.x, job.F, job.frequency_hz))
-
-    def poll(self) -> list[FitOutcome]:
-        """Every result ready now."""
-        out: list[FitOutcome] = []
-        while True:
-            try:
-                r = self._done.get_nowait()
-            except queue.Empty:
-                break
-            with self._lock:
-                self._outstanding[r.job.test_id] -= 1
-            out.append(r)
-        return out
-
-    def outstanding(self, test_id: str) -> int:
-        """Fits of ``test_id`` submitted and not yet handed back by :meth:`poll`."""
-        with self._lock:
-            return self._outstanding.get(test_id, 0)
 
     def close(self) -> None:
         """Stop the worker process (a fit in progress is finished first) and both threads."""
