@@ -847,6 +847,40 @@ class SensorDelay(Candidate):
             opts.append(refine_grid(ctx, self.name, gp, key, True))
         return grid_result(ctx, opts, ["delay", "lowpass"])
 
+    def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
+        """A force-channel lag does not depend on the damper's state.
+
+        The lowest- and the highest-current third of the tests must each show it on their own
+        (score below -10), in the same mode and with time constants within a factor of 1.5:
+        a lag that only the high-current tests want is taking up something else (the residual
+        a compliance model leaves at the sharp yield transitions, say).
+        """
+        cur = np.array([abs(c.current_a or 0.0) for c in cases])
+        lo_cut, hi_cut = np.percentile(cur, [100 / 3, 200 / 3])
+        out: dict[str, Any] = {}
+        for name, w in (("low_current", cur <= lo_cut), ("high_current", cur >= hi_cut)):
+            if w.sum() == 0 or w.all():
+                return []
+            pt = prof.estimate(w.astype(float))
+            p = prof.params(pt)
+            mode = "delay" if p.get("d", 0.0) > 0 else "lowpass"
+            out[name] = {"mode": mode, "time_constant_ms": 1e3 * p["d" if mode == "delay"
+                                                                   else "tau"],
+                         "tests": int(w.sum()), "score": prof.score(pt, w.astype(float))}
+        ev["current_independence"] = out
+        weak = [k for k, v in out.items() if not v["score"] < -10.0]
+        if weak:
+            return [f"current dependence: the {' and '.join(k.replace('_', '-') for k in weak)} "
+                    "tests on their own show no lag (score above -10)"]
+        a, b = out["low_current"], out["high_current"]
+        ratio = b["time_constant_ms"] / max(a["time_constant_ms"], 1e-12)
+        if a["mode"] != b["mode"] or not 1 / 1.5 <= ratio <= 1.5:
+            return [f"current dependence: the low-current tests want a {a['mode']} of "
+                    f"{a['time_constant_ms']:.3g} ms, the high-current tests a {b['mode']} of "
+                    f"{b['time_constant_ms']:.3g} ms; a force-channel lag is the same in every "
+                    "test"]
+        return []
+
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
         """The active mode's time constant away from 0 and 10 ms."""
         key = "d" if p.get("d", 0.0) > 0 else "tau"
