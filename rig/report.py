@@ -678,6 +678,29 @@ def _colors(n: int, cmap: str = "viridis", hi: float = 0.9) -> list[Any]:
     return [cm(x) for x in (np.linspace(0.0, hi, n) if n > 1 else [0.0])]
 
 
+def _plot_loops(axd: Any, axv: Any, lab: str, m: Motion, F: Array, Fhat: Array, col: Any,
+                fs: float, kind: str) -> None:
+    """Measured (markers) and model (line) cycles, force against displacement and velocity."""
+    x, v, Fm = _closed(m, F)
+    _, _, Fh = _closed(m, Fhat)
+    step = max(1, len(x) // 90)
+    for ax, u in ((axd, 1e3 * x), (axv, v)):
+        ax.plot(u[::step], fs * Fm[::step], "o", ms=3.2, mfc="none", color=col, alpha=0.8,
+                label=f"{lab} measured")
+        ax.plot(u, fs * Fh, "-", lw=1.8, color=col, label=f"{lab} {kind}")
+
+
+def _label_loop_axes(axd: Any, axv: Any, fu: str) -> None:
+    """Axis labels, titles and legend of a force-displacement / force-velocity pair."""
+    axd.set_xlabel("displacement x [mm]", fontsize=11)
+    axv.set_xlabel("velocity v [m/s]", fontsize=11)
+    for ax, title in ((axd, "a) force vs displacement"), (axv, "b) force vs velocity")):
+        ax.set_ylabel(f"force F [{fu}]", fontsize=11)
+        ax.set_title(title, fontsize=11, loc="left")
+        _style(ax)
+    axv.legend(fontsize=9, loc="best")
+
+
 def _closed(m: Motion, F: Array) -> tuple[Array, Array, Array]:
     """The x [m], v [m/s] and F of one cycle with the loop closed (first sample repeated)."""
     return (np.append(m.x, m.x[0]), np.append(m.v, m.v[0]), np.append(F, F[0]))
@@ -875,21 +898,8 @@ def figure_reconstruction(choice: Choice, model: str) -> Figure:
     colors = _colors(len(cycles), "plasma", 0.8)
     for t, (m, F), col in zip(choice.tests, cycles, colors, strict=True):
         Fhat = t.fits[model].predict(m)
-        x, v, Fm = _closed(m, F)
-        _, _, Fh = _closed(m, Fhat)
-        step = max(1, len(x) // 90)
-        lab = _label(t)
-        for ax, u in ((axd, 1e3 * x), (axv, v)):
-            ax.plot(u[::step], fs * Fm[::step], "o", ms=3.2, mfc="none", color=col, alpha=0.8,
-                    label=f"{lab} measured")
-            ax.plot(u, fs * Fh, "-", lw=1.8, color=col, label=f"{lab} model")
-    axd.set_xlabel("displacement x [mm]", fontsize=11)
-    axv.set_xlabel("velocity v [m/s]", fontsize=11)
-    for ax, title in ((axd, "a) force vs displacement"), (axv, "b) force vs velocity")):
-        ax.set_ylabel(f"force F [{fu}]", fontsize=11)
-        ax.set_title(title, fontsize=11, loc="left")
-        _style(ax)
-    axv.legend(fontsize=9, loc="best")
+        _plot_loops(axd, axv, _label(t), m, F, Fhat, col, fs, "model")
+    _label_loop_axes(axd, axv, fu)
     fig.suptitle(f"{MODELS[model].title}: reconstruction at {fmt_hz(choice.frequency_hz)} Hz",
                  fontsize=12)
     return fig
@@ -1030,21 +1040,8 @@ def figure_prediction(
         full = MODELS[model].force(t.motion, p.params)
         tare = float(np.mean(t.F) - np.mean(full))  # as predict_test re-tares
         Fhat = MODELS[model].force(m, p.params) + tare
-        x, v, Fm = _closed(m, F)
-        _, _, Fh = _closed(m, Fhat)
-        step = max(1, len(x) // 90)
-        lab = _label(t)
-        for ax, u in ((axd, 1e3 * x), (axv, v)):
-            ax.plot(u[::step], fs * Fm[::step], "o", ms=3.2, mfc="none", color=col, alpha=0.8,
-                    label=f"{lab} measured")
-            ax.plot(u, fs * Fh, "-", lw=1.8, color=col, label=f"{lab} predicted")
-    axd.set_xlabel("displacement x [mm]", fontsize=11)
-    axv.set_xlabel("velocity v [m/s]", fontsize=11)
-    for ax, title in ((axd, "a) force vs displacement"), (axv, "b) force vs velocity")):
-        ax.set_ylabel(f"force F [{fu}]", fontsize=11)
-        ax.set_title(title, fontsize=11, loc="left")
-        _style(ax)
-    axv.legend(fontsize=9, loc="best")
+        _plot_loops(axd, axv, _label(t), m, F, Fhat, col, fs, "predicted")
+    _label_loop_axes(axd, axv, fu)
     fig.suptitle(f"{MODELS[model].title}: predicted vs measured at {fmt_hz(frequency_hz)} Hz "
                  "(validation)", fontsize=12)
     return fig
