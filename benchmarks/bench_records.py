@@ -34,16 +34,29 @@ FIT_LIMIT_S = 10.0
 
 
 def dyke(baseline: bool) -> bool:
+    import numpy as np
+
     from rig.analysis import spencer
     from rig.analysis import timedomain as td
     from rig.recording import read_recording
 
     recs = {n: td.prepare_record(read_recording(DYKE / n)) for n in ("ranran_50.csv",
                                                                       "ransim_u.csv")}
-    # warm the compiled kernels (compile time is not fit time; it is cached after a first run)
-    small = td.TimeRecord(**{**recs["ransim_u.csv"].__dict__})
-    spencer.spencer_force_sens(small.t[:100], small.x[:100], small.v[:100], small.u[:100] if
-                               small.u is not None else None, spencer.spencer_1997_si())
+    # the BLAS limit of ``rig fit`` (its executors run every fit with one BLAS thread: many
+    # skinny products, where a spinning thread pool costs more than it gives on a busy machine)
+    from threadpoolctl import threadpool_limits
+
+    from rig.executor import BLAS_THREADS
+
+    limits = threadpool_limits(limits=BLAS_THREADS)
+    # warm every compiled kernel the fit uses (compile time is not fit time; numba caches it
+    # after a first run) on the first 4 s of a record
+    short = recs["ransim_u.csv"]
+    keep = short.t < short.t[0] + 4.0
+    td.fit_records([td.TimeRecord(**{k: (v[keep] if isinstance(v, np.ndarray)
+                                         and v.shape == short.t.shape else v)
+                                     for k, v in short.__dict__.items()})], "spencer",
+                   max_nfev=2)
     pub = spencer.spencer_1997_si()
     ok = True
     print("| identified on | predicts | model | force error | correlation | published: force "
@@ -82,6 +95,7 @@ def dyke(baseline: bool) -> bool:
         ok = ok and not miss
     for n, r in recs.items():
         print(f"{n}: {r.exclusions.describe()}")
+    limits.restore_original_limits()
     return ok
 
 
