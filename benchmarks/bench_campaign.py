@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from rig import wiring
-from rig.config import default_rig_config
+from rig.core.config import default_rig_config
 from rig.engine import BackgroundSink, Engine, EngineOptions, Pacer, RunSummary
 from rig.live import PlainLog
 from rig.sinks import Fanout, LogSink

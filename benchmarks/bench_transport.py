@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig.config import (  # noqa: E402
+from rig.core.config import (  # noqa: E402
     RigConfig,
     default_rig_config,
     dump_rig_config,

@@ -8,7 +8,7 @@ watchdog timeout) and reads status, fault code and position, grouped into as few
 the map allows. Sine setpoints are checked against ``[limits]`` and against what the registers
 can hold before anything is written.
 
-Faults become :mod:`rig.errors`, with the device named: no reply -> :class:`DeviceTimeout`
+Faults become :mod:`rig.core.errors`, with the device named: no reply -> :class:`DeviceTimeout`
 (pymodbus has already retried ``retries`` times); a Modbus exception response ->
 :class:`ProtocolError` naming the exception code; the link failing -> :class:`LinkError`; a fault
 reported by the drive -> :class:`DeviceFault` carrying the drive's fault code. Reads are
@@ -31,8 +31,8 @@ from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOEx
 from drivers import cia402
 from drivers.protocols import ActuatorStatus, RegisterClient
 from drivers.registers import ReadSpan, decode, encode, read_spans, status_flags, words_to_counts
-from rig.config import ActuatorConfig, Limits, RegisterField
-from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
+from rig.core.config import ActuatorConfig, Limits, RegisterField
+from rig.core.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
 
 __all__ = ["EXCEPTION_NAMES", "ModbusActuator"]
 

@@ -18,7 +18,7 @@ with a scripted transport and against the drive emulator alike. State from the s
 A fault is reset on the rising edge of control word bit 7 (0x0080), which takes the drive to
 "switch on disabled". :func:`enable_operation` steps from wherever the drive is to "operation
 enabled", one command at a time, each confirmed within ``timeout_s``; a transition that does
-not happen raises :class:`rig.errors.DeviceTimeout` naming the state the drive is stuck in.
+not happen raises :class:`rig.core.errors.DeviceTimeout` naming the state the drive is stuck in.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable
 
-from rig.errors import DeviceFault, DeviceTimeout
+from rig.core.errors import DeviceFault, DeviceTimeout
 
 __all__ = [
     "CW_DISABLE_VOLTAGE",

@@ -13,7 +13,7 @@ The DAQ speaks ASCII commands, one line each way (``\\n`` terminated), and strea
 
 While streaming the DAQ ignores everything except ``STOP``. The driver is handed an open
 pyserial-like transport (:class:`drivers.protocols.SerialTransport`); it never opens ports. Samples
-leave as :class:`rig.records.SampleBlock` in SI units (calibration ``gain * counts + offset``
+leave as :class:`rig.core.records.SampleBlock` in SI units (calibration ``gain * counts + offset``
 from the rig config). A block's ``lost_frames`` are the sequence gaps between the previous
 block's last frame and this block's last frame, and its ``crc_errors`` the CRC failures in the
 stream up to its last frame, so the counts do not depend on how reads were chunked. Time
@@ -37,9 +37,9 @@ import numpy as np
 
 from drivers.daqframe import STATUS_OVERRUN, FrameParser, frame_size
 from drivers.protocols import SerialTransport, reopen
-from rig.config import DaqConfig
-from rig.errors import DeviceTimeout, InputError, LinkError, ProtocolError
-from rig.records import SampleBlock
+from rig.core.config import DaqConfig
+from rig.core.errors import DeviceTimeout, InputError, LinkError, ProtocolError
+from rig.core.records import SampleBlock
 
 __all__ = ["DaqStatusEvent", "SerialDaq", "parse_rates"]
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
-from rig.records import SampleBlock
+from rig.core.records import SampleBlock
 
 __all__ = [
     "Actuator",
@@ -127,7 +127,7 @@ class Device(Protocol):
     def safe_state(self) -> None:
         """Put the hardware in its safe condition; works after a fault.
 
-        Raises :class:`rig.errors.DeviceError` only if the safe state could not be confirmed.
+        Raises :class:`rig.core.errors.DeviceError` only if the safe state could not be confirmed.
         """
         ...
 
@@ -188,7 +188,7 @@ class Actuator(Device, Protocol):
         ...
 
     def check(self) -> ActuatorStatus:
-        """Read the status; raise :class:`rig.errors.DeviceFault` if the drive reports one."""
+        """Read the status; raise :class:`rig.core.errors.DeviceFault` if the drive reports one."""
         ...
 
     def heartbeat(self) -> None:
@@ -266,16 +266,16 @@ class CoilSupply(Device, Protocol):
         ...
 
     def check_errors(self) -> None:
-        """Drain the error queue; raise :class:`rig.errors.DeviceFault` if it held any."""
+        """Drain the error queue; raise :class:`rig.core.errors.DeviceFault` if it held any."""
         ...
 
 
 def reopen(transport: SerialTransport, device: str) -> None:
     """Close and reopen a serial transport (the port the rig config names).
 
-    Raises :class:`rig.errors.LinkError` naming ``device`` when it cannot be reopened.
+    Raises :class:`rig.core.errors.LinkError` naming ``device`` when it cannot be reopened.
     """
-    from rig.errors import LinkError
+    from rig.core.errors import LinkError
 
     try:
         transport.close()

@@ -1,6 +1,6 @@
 """Modbus register codec: SI values to 16-bit words and back, as the register map says.
 
-Pure functions over :class:`rig.config.RegisterField` (address, words, signed, scale); no I/O.
+Pure functions over :class:`rig.core.config.RegisterField` (address, words, signed, scale); no I/O.
 Multi-word values are high word first (at the lower address) unless the field says
 ``word_order = "low_first"``, as many drives do.
 A value that cannot be represented in its register is refused with :class:`LimitError` before
@@ -13,8 +13,8 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from rig.config import RegisterField, StatusBits
-from rig.errors import LimitError
+from rig.core.config import RegisterField, StatusBits
+from rig.core.errors import LimitError
 
 __all__ = [
     "ReadSpan",

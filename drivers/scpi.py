@@ -1,9 +1,9 @@
 """SCPI-style text commands: formatting from templates and parsing replies.
 
 Pure functions; no I/O. Commands come from the templates of
-:class:`rig.config.SupplyCommands` (``"CURR {value:.4f}"``), so a user can adapt the driver to
+:class:`rig.core.config.SupplyCommands` (``"CURR {value:.4f}"``), so a user can adapt the driver to
 their supply's dialect without code. Replies are parsed strictly: anything that is not what the
-command promises raises :class:`rig.errors.ProtocolError` naming the device and the command.
+command promises raises :class:`rig.core.errors.ProtocolError` naming the device and the command.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from rig.errors import ProtocolError
+from rig.core.errors import ProtocolError
 
 __all__ = [
     "Identity",

@@ -1,6 +1,6 @@
 """Driver of the coil current supply: SCPI-style text over a serial transport.
 
-Every command comes from a template in the rig config (:class:`rig.config.SupplyCommands`), so
+Every command comes from a template in the rig config (:class:`rig.core.config.SupplyCommands`), so
 the driver sends nothing outside its configured command set. Set commands have no reply; the
 driver confirms them with queries (``CURR?``, ``OUTP?``) and drains the error queue
 (``SYST:ERR?``) after each change.
@@ -32,8 +32,8 @@ from drivers.scpi import (
     parse_identity,
     render,
 )
-from rig.config import Limits, SupplyConfig
-from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
+from rig.core.config import Limits, SupplyConfig
+from rig.core.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
 
 __all__ = ["ScpiSupply", "ramp_steps"]
 

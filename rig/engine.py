@@ -81,8 +81,8 @@ from rig.analysis.online import ONLINE_MODELS, CycleSplitter, fit_cycle
 from rig.analysis.signal import fourier_kinematics
 from rig.analysis.warmup import Progress as WarmupProgress
 from rig.analysis.warmup import warm_up
-from rig.config import Limits
-from rig.errors import (
+from rig.core.config import Limits
+from rig.core.errors import (
     DeviceError,
     DeviceFault,
     DeviceTimeout,
@@ -90,8 +90,8 @@ from rig.errors import (
     LinkError,
     RigError,
 )
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.sinks import BaseSink, Sink, SpecLike
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import BaseSink, Sink, SpecLike
 from sequences.campaign import Campaign, TestSpec
 from sequences.sequencer import (
     BeginTest,

@@ -25,7 +25,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Generic, TypeVar
 
-from rig.errors import InputError
+from rig.core.errors import InputError
 
 __all__ = ["DaskExecutor", "Executor", "PoolExecutor", "SerialExecutor", "WorkerDied",
            "default_workers", "limit_blas_threads", "make_executor"]

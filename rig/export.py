@@ -40,7 +40,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from rig.errors import InputError, RecordingError, RigError
+from rig.core.errors import InputError, RecordingError, RigError
 from rig.log import TestView, open_log
 from rig.recording import Recording, read_recording, write_recording
 

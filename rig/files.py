@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from rig.errors import InputError
+from rig.core.errors import InputError
 
 __all__ = ["check_output", "check_outputs", "write_text_atomic"]
 

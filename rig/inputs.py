@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 from rig.recording import Recording, read_recording, recording_paths
 
 __all__ = ["FORMATS", "Inputs", "Skipped", "Source", "file_kind", "iter_sources", "read_inputs",
@@ -156,7 +156,7 @@ def _hdf5_sources(path: Path, named: bool) -> list[Source]:
     """The tests of a campaign log, or the recordings of an export (names only, no arrays)."""
     import h5py
 
-    from rig.errors import LogError
+    from rig.core.errors import LogError
     from rig.export import HDF5_FORMAT
     from rig.log import open_log
 
@@ -299,7 +299,7 @@ def _log_member(src: Source) -> Recording:
 
 def _logged_member(src: Source) -> Recording:
     """One complete test of a log with its journal, through the log reader (its recovery)."""
-    from rig.errors import LogError
+    from rig.core.errors import LogError
     from rig.export import recording_of
     from rig.log import open_log
 

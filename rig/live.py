@@ -44,10 +44,10 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import BaseSink, SpecLike
 from rig.live_plots import loop_plot, scatter_plot
-from rig.log import SpecLike, TestSetpoint
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.sinks import BaseSink
+from rig.log import TestSetpoint
 
 TRIP_KINDS = ("trip", "interlock")
 FAULT_KINDS = ("fault",)

@@ -89,7 +89,7 @@ API
   ``config``; each :class:`TestView` has ``raw()``, ``cycles()``, ``cycle_data()``, ``fits()``,
   ``events()``, ``blocks()`` and its :class:`TestSetpoint`.
 
-Every problem is a :class:`rig.errors.LogError` naming the file.
+Every problem is a :class:`rig.core.errors.LogError` naming the file.
 """
 
 from __future__ import annotations
@@ -107,14 +107,15 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, BinaryIO, NamedTuple, Protocol, runtime_checkable
+from typing import Any, BinaryIO, NamedTuple
 
 import h5py
 import numpy as np
 
 import rig
-from rig.errors import LogError
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.errors import LogError
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import SpecLike
 
 Array = np.ndarray
 
@@ -133,34 +134,6 @@ _CHUNK = 4096
 
 
 # ----------------------------------------------------------------------------- setpoints
-
-
-@runtime_checkable
-class SpecLike(Protocol):
-    """What the log needs to know about a test: anything with these four attributes.
-
-    The campaign's own test spec (``sequences``) satisfies it; so does :class:`TestSetpoint`.
-    """
-
-    @property
-    def test_id(self) -> str:
-        """Unique id of the test within the campaign."""
-        ...
-
-    @property
-    def current_a(self) -> float:
-        """Coil current setpoint, A."""
-        ...
-
-    @property
-    def frequency_hz(self) -> float:
-        """Drive frequency, Hz."""
-        ...
-
-    @property
-    def amplitude_m(self) -> float:
-        """Displacement amplitude, m."""
-        ...
 
 
 @dataclass(frozen=True)

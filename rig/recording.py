@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 
 Array = np.ndarray
 

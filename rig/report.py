@@ -60,11 +60,11 @@ from rig.analysis.pipeline import (
     middle_cycle,
     prepare_test,
 )
-from rig.errors import AnalysisError, InputError, RecordingError
+from rig.core.errors import AnalysisError, InputError, RecordingError
+from rig.core.records import EventRecord
 from rig.live import FAULT_KINDS, TRIP_KINDS  # the event kinds the live view marks as trips
 from rig.log import ConfigSnapshot, TestView, open_log
 from rig.recording import Recording
-from rig.records import EventRecord
 
 Array = np.ndarray
 

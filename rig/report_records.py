@@ -24,7 +24,7 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from rig.analysis.timedomain import RecordPrediction, TimeRecord
-from rig.errors import InputError
+from rig.core.errors import InputError
 
 Array = np.ndarray
 
@@ -171,7 +171,7 @@ def add_force_velocity(ctx: Any) -> None:
 def add_record_predictions(ctx: Any) -> None:
     """Non-periodic validation records predicted from the sine tests (measured vs predicted)."""
     from rig.cli.records import load_record, predict_records, predictions_json
-    from rig.errors import RecordingError
+    from rig.core.errors import RecordingError
 
     ctx.records_json = None
     st = ctx.study

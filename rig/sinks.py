@@ -1,15 +1,7 @@
 """Subscribers: where the engine's records go (log writer, live view, plain log, ...).
 
-The engine publishes, per test, in this order::
-
-    on_test_start(spec)            spec: anything with test_id, current_a, frequency_hz, amplitude_m
-    on_block(SampleBlock)  *       raw samples as the DAQ delivers them
-    on_cycle(CycleRecord)  *       after the blocks that hold its samples
-    on_fit(FitRecord)      *       after its cycle; all fits of a test before on_test_end
-    on_event(EventRecord)  *       any time, also between tests (test_id None)
-    on_test_end(test_id, completed)
-    ...
-    close()                        once, on every exit path
+The sink interface (:class:`Sink`, :class:`BaseSink`, :class:`SpecLike`) and the order the engine
+publishes records in are in :mod:`rig.core.sink`; they are re-exported here.
 
 A sink never writes back to the engine and must not block acquisition for long.
 :class:`Fanout` delivers every record to several sinks and keeps going when one of them fails, so
@@ -20,70 +12,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
-from rig.log import CampaignLog, ResumeInfo, SpecLike, TestSetpoint
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import BaseSink, Sink, SpecLike
+from rig.log import CampaignLog, ResumeInfo, TestSetpoint
 
 __all__ = ["BaseSink", "Fanout", "LogSink", "Sink", "SpecLike", "TestSetpoint"]
-
-
-@runtime_checkable
-class Sink(Protocol):
-    """What a subscriber promises: one method per record kind, plus test bounds and close."""
-
-    def on_test_start(self, spec: SpecLike) -> None:
-        """A test begins with these setpoints."""
-        ...
-
-    def on_block(self, block: SampleBlock) -> None:
-        """A block of raw samples of the test in progress (or between tests)."""
-        ...
-
-    def on_cycle(self, cycle: CycleRecord) -> None:
-        """A whole cycle of the test in progress."""
-        ...
-
-    def on_fit(self, fit: FitRecord) -> None:
-        """The fits of one cycle."""
-        ...
-
-    def on_event(self, event: EventRecord) -> None:
-        """Something happened (trip, fault, pause, ...)."""
-        ...
-
-    def on_test_end(self, test_id: str, completed: bool) -> None:
-        """The test ended; ``completed`` says it is whole."""
-        ...
-
-    def close(self) -> None:
-        """The campaign is over (normally or not); release everything."""
-        ...
-
-
-class BaseSink:
-    """A sink that ignores everything; subclass it and override what you need."""
-
-    def on_test_start(self, spec: SpecLike) -> None:
-        """Ignore."""
-
-    def on_block(self, block: SampleBlock) -> None:
-        """Ignore."""
-
-    def on_cycle(self, cycle: CycleRecord) -> None:
-        """Ignore."""
-
-    def on_fit(self, fit: FitRecord) -> None:
-        """Ignore."""
-
-    def on_event(self, event: EventRecord) -> None:
-        """Ignore."""
-
-    def on_test_end(self, test_id: str, completed: bool) -> None:
-        """Ignore."""
-
-    def close(self) -> None:
-        """Nothing to release."""
 
 
 class LogSink(BaseSink):

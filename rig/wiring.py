@@ -3,7 +3,7 @@
 Drivers never open anything themselves; these functions build the transports named in the rig
 config (``serial.serial_for_url`` for the DAQ and the supply, a pymodbus ``ModbusTcpClient`` or
 ``ModbusSerialClient`` for the actuator), connect them, and return the driver. A link that
-cannot be opened raises :class:`rig.errors.LinkError` naming the device and the address; the
+cannot be opened raises :class:`rig.core.errors.LinkError` naming the device and the address; the
 vendor error is chained. Whether the other end is the dyno or its emulator is invisible here.
 """
 
@@ -18,8 +18,8 @@ from drivers.actuator import ModbusActuator
 from drivers.daq import SerialDaq
 from drivers.protocols import Actuator, CoilSupply, Daq
 from drivers.supply import ScpiSupply
-from rig.config import ActuatorConfig, RigConfig, SerialPortConfig, TcpLink
-from rig.errors import DeviceError, LinkError
+from rig.core.config import ActuatorConfig, RigConfig, SerialPortConfig, TcpLink
+from rig.core.errors import DeviceError, LinkError
 
 __all__ = ["RigDevices", "open_actuator", "open_daq", "open_rig", "open_serial", "open_supply"]
 

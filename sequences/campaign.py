@@ -44,7 +44,7 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from rig.errors import ConfigError
+from rig.core.errors import ConfigError
 
 TestKind = Literal["matrix", "reference", "current_step"]
 

@@ -30,8 +30,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from rig.config import Limits
-from rig.errors import LimitError, RecordingError
+from rig.core.config import Limits
+from rig.core.errors import LimitError, RecordingError
 
 Array = np.ndarray
 

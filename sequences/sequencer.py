@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.config import Limits
-from rig.errors import LimitError
+from rig.core.config import Limits
+from rig.core.errors import LimitError
 from sequences.campaign import Campaign, TestSpec
 
 __all__ = [

@@ -15,7 +15,7 @@
     force_N = 30.0
 
 :func:`load_sim_config` validates the file (unknown keys are refused) and raises
-:class:`rig.errors.ConfigError` naming the file and the offending field.
+:class:`rig.core.errors.ConfigError` naming the file and the offending field.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.errors import ConfigError, RecordingError
+from rig.core.errors import ConfigError, RecordingError
 from rig.recording import write_recording
 from sequences.campaign import Campaign, TestSpec, load_campaign
 from sim.config import SimConfig, load_sim_config

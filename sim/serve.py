@@ -44,7 +44,7 @@ def register(sub: Any) -> None:
 
 
 def _speed(text: str | None) -> Speed:
-    from rig.errors import InputError
+    from rig.core.errors import InputError
 
     if text is None:
         return "realtime"
@@ -64,7 +64,7 @@ def _speed(text: str | None) -> Speed:
 
 def run(args: argparse.Namespace) -> int:
     """Serve until interrupted; returns the exit status."""
-    from rig.config import default_rig_config, dump_rig_config, load_rig_config
+    from rig.core.config import default_rig_config, dump_rig_config, load_rig_config
     from sim.config import SimConfig, load_sim_config
     from sim.devices.rig import start_simulated_rig
     from sim.plant import Plant, SimplePlant

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.errors import ConfigError
+from rig.core.errors import ConfigError
 from sequences.campaign import Campaign, load_campaign, matrix_id, parse_toml_model
 
 ROOT = Path(__file__).resolve().parents[1]

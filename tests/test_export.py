@@ -12,11 +12,11 @@ import pytest
 from scipy.io import loadmat
 
 from rig.cli import main
-from rig.errors import InputError
+from rig.core.errors import InputError
+from rig.core.records import CycleRecord, SampleBlock
 from rig.export import CSV_RTOL, export_log, read_hdf5_recordings
 from rig.log import TestSetpoint, open_log
 from rig.recording import read_recording, read_recordings
-from rig.records import CycleRecord, SampleBlock
 from rig.sinks import LogSink
 
 FS = 1000.0

@@ -21,11 +21,11 @@ import pytest
 
 from rig.analysis.models import Motion, nvep
 from rig.cli import main
+from rig.core.records import CycleRecord, SampleBlock
 from rig.executor import PoolExecutor, SerialExecutor, make_executor
 from rig.inputs import Skipped, Source, iter_sources
 from rig.log import TestSetpoint
 from rig.recording import write_recording
-from rig.records import CycleRecord, SampleBlock
 from rig.sinks import LogSink
 
 MODELS = "bingham,hysteretic_biviscous,nvep"

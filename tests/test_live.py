@@ -7,10 +7,10 @@ import io
 import numpy as np
 from rich.console import Console
 
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import Sink
 from rig.live import CampaignStatus, LiveView, PlainLog, fmt_duration
 from rig.log import TestSetpoint
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.sinks import Sink
 
 
 class Clock:

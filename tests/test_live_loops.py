@@ -21,10 +21,10 @@ import pytest
 from rich.console import Console
 
 from rig.analysis.signal import fourier_kinematics
+from rig.core.records import CycleRecord, EventRecord, FitRecord
 from rig.live import LiveView
 from rig.live_plots import loop_plot, scatter_plot
 from rig.log import TestSetpoint
-from rig.records import CycleRecord, EventRecord, FitRecord
 
 DATA = Path(__file__).parent / "data"
 
@@ -160,8 +160,8 @@ def test_plots_have_fixed_size_and_exact_dots() -> None:
 
 
 def test_plain_log_reports_daq_status_counts() -> None:
+    from rig.core.records import SampleBlock
     from rig.live import PlainLog
-    from rig.records import SampleBlock
 
     clock = Clock()
     out = io.StringIO()

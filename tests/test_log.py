@@ -20,10 +20,11 @@ import h5py
 import numpy as np
 import pytest
 
-from rig.errors import LogError
+from rig.core.errors import LogError
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import BaseSink, Sink
 from rig.log import CampaignLog, TestSetpoint, journal_path, open_log
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.sinks import BaseSink, Fanout, LogSink, Sink
+from rig.sinks import Fanout, LogSink
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CAMPAIGN_SRC = r'''
 import numpy as np
 from rig.log import TestSetpoint
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 
 N_TESTS, N_CYC, BLOCK = 6, 4, 100          # 6 tests x 4 cycles x 2 blocks of 100 samples
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from rig.analysis.timedomain import constant_velocity_forces
-from rig.config import Limits
-from rig.errors import LimitError
+from rig.core.config import Limits
+from rig.core.errors import LimitError
 from rig.recording import write_recording
 from sequences.programs import (
     Chirp,

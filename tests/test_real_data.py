@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rig.analysis.pipeline import analyse_recording
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 from rig.recording import read_recording, read_recordings
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"

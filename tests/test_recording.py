@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 from rig.recording import read_recording, read_recordings, write_recording
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from rig.cli import main
+from rig.core.records import CycleRecord, EventRecord, SampleBlock
 from rig.log import TestSetpoint
 from rig.recording import read_recordings, write_recording
-from rig.records import CycleRecord, EventRecord, SampleBlock
 from rig.report import SECTIONS
 from rig.sinks import LogSink
 

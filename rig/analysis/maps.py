@@ -18,7 +18,7 @@ from scipy.interpolate import LinearNDInterpolator
 from rig.analysis.fitting import equivalent_damping, force_error
 from rig.analysis.models import MODELS
 from rig.analysis.pipeline import TestAnalysis
-from rig.errors import AnalysisError
+from rig.core.errors import AnalysisError
 
 Array = np.ndarray
 

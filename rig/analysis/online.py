@@ -18,7 +18,7 @@ from rig.analysis.fitting import FitData, FitResult, fit_models
 from rig.analysis.linear import LinearCharacterisation, characterise
 from rig.analysis.models import PAPER_MODELS, Motion
 from rig.analysis.signal import fourier_kinematics, refine_frequency
-from rig.records import FitRecord
+from rig.core.records import FitRecord
 
 Array = np.ndarray
 ONLINE_MODELS: tuple[str, ...] = PAPER_MODELS

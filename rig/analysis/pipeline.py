@@ -17,7 +17,7 @@ from rig.analysis.fitting import FitData, FitResult, fit_model, fit_models
 from rig.analysis.linear import LinearCharacterisation, characterise
 from rig.analysis.models import Motion
 from rig.analysis.signal import SteadyWindow, fourier_kinematics, steady_window
-from rig.errors import AnalysisError, RecordingError
+from rig.core.errors import AnalysisError, RecordingError
 from rig.recording import Recording
 
 Array = np.ndarray

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from rig.errors import AnalysisError
+from rig.core.errors import AnalysisError
 
 Array = np.ndarray
 

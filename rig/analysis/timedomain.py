@@ -40,7 +40,7 @@ from scipy.signal import savgol_filter
 from rig.analysis import spencer
 from rig.analysis.fitting import FitData, FitResult, _stderr, fit_model
 from rig.analysis.models import MODELS, Motion
-from rig.errors import AnalysisError, RecordingError
+from rig.core.errors import AnalysisError, RecordingError
 from rig.recording import Recording
 
 Array = np.ndarray

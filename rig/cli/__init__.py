@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module with a ``register(subparsers)`` function that adds its
 parser and sets ``func``; heavy imports happen inside the handlers so ``rig --help`` stays fast.
-Every :class:`rig.errors.RigError` becomes one line on stderr and exit status 2; Ctrl-C exits 130.
+Every :class:`rig.core.errors.RigError` becomes one line on stderr and exit status 2; Ctrl-C
+exits 130.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from rig import __version__
-from rig.errors import RigError
+from rig.core.errors import RigError
 
 _PATH_ERRNOS = frozenset({errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno.EACCES,
                           errno.EPERM, errno.EROFS, errno.ENOENT, errno.ENOSPC})

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rig.errors import InputError, RecordingError
+from rig.core.errors import InputError, RecordingError
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

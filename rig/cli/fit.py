@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rig.errors import InputError, RecordingError
+from rig.core.errors import InputError, RecordingError
 from rig.files import check_outputs, write_text_atomic
 
 if TYPE_CHECKING:
@@ -496,7 +496,7 @@ def validation(
     """
     from rig.analysis.maps import ParameterMap, predict_test
     from rig.analysis.pipeline import prepare_test
-    from rig.errors import AnalysisError
+    from rig.core.errors import AnalysisError
     from rig.inputs import read_inputs
 
     val = []

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rig.errors import InputError
+from rig.core.errors import InputError
 from rig.files import write_text_atomic
 
 

@@ -35,7 +35,7 @@ from rig.analysis.timedomain import (
     prepare_record,
     record_models,
 )
-from rig.errors import AnalysisError, InputError, RecordingError
+from rig.core.errors import AnalysisError, InputError, RecordingError
 from rig.recording import Recording, read_recording
 
 

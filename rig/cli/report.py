@@ -46,7 +46,7 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``rig report``."""
     from rig.cli.fit import parse_models
-    from rig.errors import InputError
+    from rig.core.errors import InputError
     from rig.report import build_report, parse_currents
 
     models = parse_models(args.models)

@@ -36,12 +36,12 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rig.errors import ConfigError, InputError
+from rig.core.errors import ConfigError, InputError
 
 if TYPE_CHECKING:
-    from rig.config import RigConfig
+    from rig.core.config import RigConfig
+    from rig.core.records import EventRecord
     from rig.engine import Decision, ProcessFitter, RunSummary, ThreadFitter
-    from rig.records import EventRecord
     from sequences.campaign import Campaign
     from sequences.sequencer import ForceEstimate
     from sim.config import SimConfig
@@ -166,7 +166,7 @@ def _stdin_operator(event: EventRecord) -> Decision:
 
 def run(args: argparse.Namespace) -> int:
     """Run the campaign; returns the exit status."""
-    from rig.config import default_rig_config, dump_rig_config, load_rig_config
+    from rig.core.config import default_rig_config, dump_rig_config, load_rig_config
     from sequences.campaign import load_campaign
     from sequences.sequencer import check_envelope, dry_run
 
@@ -407,9 +407,10 @@ def _run_on(args: argparse.Namespace, campaign: Campaign, campaign_text: str,
     from rich.console import Console
 
     from rig import wiring
+    from rig.core.sink import Sink
     from rig.engine import BackgroundSink, Engine, EngineOptions, Pacer
     from rig.live import LiveView, PlainLog
-    from rig.sinks import Fanout, LogSink, Sink
+    from rig.sinks import Fanout, LogSink
     from sequences.sequencer import check_envelope, plan
 
     pacer = Pacer()
@@ -492,7 +493,7 @@ def _run_on(args: argparse.Namespace, campaign: Campaign, campaign_text: str,
 
 
 def _drop_journal(log_path: Path) -> None:
-    from rig.errors import LogError
+    from rig.core.errors import LogError
     from rig.log import drop_journal, journal_path
 
     try:

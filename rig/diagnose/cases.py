@@ -31,7 +31,7 @@ from rig.analysis.fitting import FitData, FitResult, ceq_weights, fit_model
 from rig.analysis.models import Motion
 from rig.analysis.pipeline import TestAnalysis, prepare_test
 from rig.analysis.signal import fourier_kinematics
-from rig.errors import InputError, RecordingError
+from rig.core.errors import InputError, RecordingError
 from rig.inputs import read_inputs
 from rig.recording import Recording
 

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from rig.core.errors import InputError
 from rig.diagnose.run import Diagnosis
-from rig.errors import InputError
 from rig.files import write_text_atomic
 
 Array = np.ndarray

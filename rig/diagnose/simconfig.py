@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from rig.core.errors import ConfigError, InputError
 from rig.diagnose.cases import Case
-from rig.errors import ConfigError, InputError
 
 Array = np.ndarray
 

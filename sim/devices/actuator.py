@@ -37,7 +37,7 @@ from pymodbus.framer import FramerType
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from rig.config import ActuatorConfig, RegisterField
+from rig.core.config import ActuatorConfig, RegisterField
 from sim.devices.cia402 import ERROR_CODES, Cia402Machine
 from sim.devices.config import ActuatorFaults, ActuatorSimConfig
 from sim.devices.pty import PtyPort

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.daqframe import encode_frames, frame_size
-from rig.config import DaqChannel
+from rig.core.config import DaqChannel
 from sim.devices.config import DaqFaults, DaqSimConfig
 from sim.devices.pty import EmulatorLoop, PtyPort
 from sim.devices.world import SimWorld

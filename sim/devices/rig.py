@@ -23,7 +23,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import cast
 
-from rig.config import RigConfig, RtuLink, TcpLink, default_rig_config
+from rig.core.config import RigConfig, RtuLink, TcpLink, default_rig_config
 from sim.config import SimConfig
 from sim.devices.actuator import ActuatorEmulator
 from sim.devices.daq import DaqEmulator

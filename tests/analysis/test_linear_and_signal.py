@@ -8,7 +8,7 @@ from analysis_synth import sine_motion
 
 from rig.analysis.linear import characterise
 from rig.analysis.signal import fourier_kinematics, steady_window
-from rig.errors import AnalysisError
+from rig.core.errors import AnalysisError
 
 
 def test_pure_dashpot_gives_ceq_c_and_zero_storage() -> None:

@@ -7,7 +7,7 @@ import pytest
 
 from rig.analysis.maps import ParameterMap, predict_test
 from rig.analysis.pipeline import analyse_recording, prepare_test
-from rig.errors import AnalysisError
+from rig.core.errors import AnalysisError
 from rig.recording import Recording
 
 

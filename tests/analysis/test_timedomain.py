@@ -9,7 +9,7 @@ from scipy.signal import butter, sosfiltfilt
 from rig.analysis import spencer
 from rig.analysis import timedomain as td
 from rig.analysis.models import Motion, nvep
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 from rig.recording import Recording
 
 FS = 2000.0

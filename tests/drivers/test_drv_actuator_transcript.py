@@ -15,8 +15,8 @@ from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 
 from drivers.actuator import ModbusActuator
 from drivers.testing import ScriptedTcpPeer, ScriptedTransport
-from rig.config import RigConfig, default_rig_config
-from rig.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
+from rig.core.config import RigConfig, default_rig_config
+from rig.core.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
 
 pytestmark = pytest.mark.timeout(30)
 

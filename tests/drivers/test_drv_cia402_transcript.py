@@ -19,8 +19,8 @@ from drivers.actuator import ModbusActuator
 from drivers.cia402 import State, state_of
 from drivers.registers import decode, encode
 from drivers.testing import ScriptedTransport
-from rig.config import RigConfig, default_rig_config, dump_rig_config, parse_rig_config
-from rig.errors import ConfigError, DeviceFault, DeviceTimeout
+from rig.core.config import RigConfig, default_rig_config, dump_rig_config, parse_rig_config
+from rig.core.errors import ConfigError, DeviceFault, DeviceTimeout
 
 pytestmark = pytest.mark.timeout(30)
 

@@ -24,8 +24,8 @@ from drivers.scpi import (
     render,
 )
 from drivers.supply import ramp_steps
-from rig.config import RegisterField, StatusBits, default_rig_config
-from rig.errors import LimitError, ProtocolError
+from rig.core.config import RegisterField, StatusBits, default_rig_config
+from rig.core.errors import LimitError, ProtocolError
 
 AMP = RegisterField(address=2, scale=1e-5)
 POS = RegisterField(address=12, words=2, signed=True, scale=1e-6)

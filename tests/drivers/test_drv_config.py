@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.config import (
+from rig.core.config import (
     RtuLink,
     TcpLink,
     default_rig_config,
@@ -15,7 +15,7 @@ from rig.config import (
     load_rig_config,
     parse_rig_config,
 )
-from rig.errors import ConfigError, LimitError
+from rig.core.errors import ConfigError, LimitError
 
 
 def test_default_config_describes_the_simulated_rig() -> None:
@@ -87,7 +87,7 @@ def test_missing_section_and_bad_toml_and_missing_file(tmp_path: Path) -> None:
     data = tomllib.loads(dump_rig_config(default_rig_config()))
     del data["limits"]
     with pytest.raises(ConfigError, match="limits: required key missing"):
-        from rig.config import rig_config_from_dict
+        from rig.core.config import rig_config_from_dict
         rig_config_from_dict(data, "x.toml")
     bad = tmp_path / "broken.toml"
     bad.write_text("[actuator\n", encoding="utf-8")

@@ -12,8 +12,8 @@ import pytest
 from drivers.daq import DaqStatusEvent, SerialDaq, parse_rates
 from drivers.daqframe import FrameParser, encode_frame, frame_size
 from drivers.testing import ScriptedTransport
-from rig.config import DaqConfig, default_rig_config
-from rig.errors import InputError, ProtocolError
+from rig.core.config import DaqConfig, default_rig_config
+from rig.core.errors import InputError, ProtocolError
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -8,8 +8,8 @@ import pytest
 from drivers.daq import SerialDaq
 from drivers.daqframe import encode_frames
 from drivers.testing import ScriptedTransport
-from rig.config import DaqConfig, default_rig_config
-from rig.errors import DeviceTimeout, InputError, LinkError, ProtocolError
+from rig.core.config import DaqConfig, default_rig_config
+from rig.core.errors import DeviceTimeout, InputError, LinkError, ProtocolError
 
 pytestmark = pytest.mark.timeout(30)
 

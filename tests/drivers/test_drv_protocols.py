@@ -9,7 +9,7 @@ from drivers.daq import SerialDaq
 from drivers.protocols import Actuator, CoilSupply, Daq, Device
 from drivers.supply import ScpiSupply
 from drivers.testing import ScriptedTransport
-from rig.config import default_rig_config
+from rig.core.config import default_rig_config
 
 
 def test_drivers_are_the_protocols_and_touch_nothing_when_built() -> None:

@@ -6,8 +6,8 @@ import pytest
 
 from drivers.supply import ScpiSupply
 from drivers.testing import ScriptedTransport
-from rig.config import RigConfig, SupplyCommands, default_rig_config
-from rig.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
+from rig.core.config import RigConfig, SupplyCommands, default_rig_config
+from rig.core.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
 
 pytestmark = pytest.mark.timeout(30)
 

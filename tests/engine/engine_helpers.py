@@ -15,10 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from rig import wiring
-from rig.config import RigConfig, default_rig_config
+from rig.core.config import RigConfig, default_rig_config
+from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
+from rig.core.sink import BaseSink, Sink
 from rig.engine import BackgroundSink, Engine, EngineOptions, Operator, Pacer, RunSummary
-from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.sinks import BaseSink, Fanout, LogSink, Sink
+from rig.sinks import Fanout, LogSink
 from sequences.campaign import Campaign
 from sequences.sequencer import PlanOptions, check_envelope, plan
 from sim.config import SimConfig

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from rig.cli import main
-from rig.config import default_rig_config, dump_rig_config
+from rig.core.config import default_rig_config, dump_rig_config
 from rig.log import journal_path, open_log
 
 pytestmark = pytest.mark.timeout(120)

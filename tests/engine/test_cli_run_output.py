@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from rig.cli import main
-from rig.config import default_rig_config, dump_rig_config
+from rig.core.config import default_rig_config, dump_rig_config
 from rig.recording import read_recordings
 
 pytestmark = pytest.mark.timeout(180)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rig.config import default_rig_config, dump_rig_config
+from rig.core.config import default_rig_config, dump_rig_config
 from rig.log import journal_path, open_log
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 from engine_helpers import campaign, run_on_sim
 
+from rig.core.records import CycleRecord, EventRecord
+from rig.core.sink import BaseSink
 from rig.engine import EngineOptions, ProcessFitter
 from rig.log import open_log
-from rig.records import CycleRecord, EventRecord
-from rig.sinks import BaseSink
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -12,9 +12,9 @@ from typing import Any
 import pytest
 from engine_helpers import Recorder, campaign, recalibrated, rig_config, run_on_sim
 
+from rig.core.records import CycleRecord
+from rig.core.sink import BaseSink
 from rig.log import open_log
-from rig.records import CycleRecord
-from rig.sinks import BaseSink
 from sim.config import SimConfig
 
 pytestmark = pytest.mark.timeout(90)

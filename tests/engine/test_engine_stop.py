@@ -11,11 +11,12 @@ import pytest
 from engine_helpers import campaign, rig_config, run_on_sim
 
 from rig import wiring
+from rig.core.errors import LimitError, LogError
+from rig.core.records import CycleRecord, EventRecord
+from rig.core.sink import BaseSink
 from rig.engine import BackgroundSink, EngineOptions, Pacer, run_campaign
-from rig.errors import LimitError, LogError
 from rig.log import open_log
-from rig.records import CycleRecord, EventRecord
-from rig.sinks import BaseSink, LogSink
+from rig.sinks import LogSink
 from sequences.sequencer import model_peak_force
 from sim.config import SimConfig
 from sim.devices.rig import start_simulated_rig

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from rig.config import default_rig_config
-from rig.errors import LimitError
+from rig.core.config import default_rig_config
+from rig.core.errors import LimitError
 from sequences.campaign import Campaign, CurrentStep, load_campaign
 from sequences.sequencer import (
     BeginTest,

@@ -16,7 +16,7 @@ import pytest
 
 from rig.analysis.models import Motion, nvep
 from rig.cli import main
-from rig.config import default_rig_config, dump_rig_config
+from rig.core.config import default_rig_config, dump_rig_config
 from rig.recording import write_recording
 
 pytestmark = pytest.mark.timeout(300)

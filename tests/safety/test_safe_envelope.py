@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rig.config import default_rig_config
-from rig.errors import LimitError
+from rig.core.config import default_rig_config
+from rig.core.errors import LimitError
 from sequences.campaign import Campaign, CurrentStep
 from sequences.sequencer import check_envelope
 

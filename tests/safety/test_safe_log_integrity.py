@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from rig.cli import main
-from rig.errors import LogError
+from rig.core.errors import LogError
+from rig.core.records import CycleRecord, FitRecord, SampleBlock
 from rig.log import CampaignLog, TestSetpoint, drop_journal, journal_path, open_log
-from rig.records import CycleRecord, FitRecord, SampleBlock
 
 N_TESTS, N_CYC, N = 8, 3, 400
 

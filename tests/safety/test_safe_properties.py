@@ -16,8 +16,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rig.config import default_rig_config, dump_rig_config, parse_rig_config
-from rig.errors import ConfigError, LimitError, RecordingError
+from rig.core.config import default_rig_config, dump_rig_config, parse_rig_config
+from rig.core.errors import ConfigError, LimitError, RecordingError
 from rig.recording import PHYSICAL_RANGE, format_recording, read_recording
 from sequences.campaign import Campaign, parse_toml_model
 from sequences.sequencer import check_envelope

@@ -11,7 +11,7 @@ import pytest
 
 from rig.analysis.models import Motion, nvep
 from rig.cli import main
-from rig.errors import RecordingError
+from rig.core.errors import RecordingError
 from rig.recording import format_recording, read_recording, recording_paths
 
 pytestmark = pytest.mark.timeout(300)

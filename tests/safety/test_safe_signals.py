@@ -142,7 +142,7 @@ def _serve_until_ready(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
         assert line, proc.stderr.read() if proc.stderr else ""
         if line.startswith("Ctrl-C stops."):
             break
-    from rig.config import load_rig_config
+    from rig.core.config import load_rig_config
 
     return proc, Path(load_rig_config(written).daq.port.url).parent
 

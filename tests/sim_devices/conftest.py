@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from rig.config import RigConfig, default_rig_config
+from rig.core.config import RigConfig, default_rig_config
 from rig.wiring import RigDevices, open_rig
 from sim.config import SimConfig
 from sim.devices.config import DevicesConfig

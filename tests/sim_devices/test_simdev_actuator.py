@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from pymodbus.client import ModbusTcpClient
 
-from rig.config import RigConfig, TcpLink
-from rig.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
+from rig.core.config import RigConfig, TcpLink
+from rig.core.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
 from rig.wiring import RigDevices, open_actuator
 from sim.devices.rig import SimulatedRig
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from drivers.cia402 import State
-from rig.config import RigConfig, rig_config_from_dict
-from rig.errors import DeviceFault, DeviceTimeout
+from rig.core.config import RigConfig, rig_config_from_dict
+from rig.core.errors import DeviceFault, DeviceTimeout
 from rig.wiring import RigDevices
 from sim.devices.rig import SimulatedRig
 

@@ -15,13 +15,13 @@ from pymodbus.constants import ExcCodes
 
 from drivers.daq import SerialDaq
 from drivers.testing import ScriptedTransport
-from rig.config import (
+from rig.core.config import (
     TcpLink,
     default_rig_config,
     dump_rig_config,
     parse_rig_config,
 )
-from rig.errors import ConfigError, InputError
+from rig.core.errors import ConfigError, InputError
 from sim.devices.actuator import FAULT_WATCHDOG, DriveModel
 from sim.devices.config import ActuatorSimConfig
 from sim.devices.rig import SimulatedRig

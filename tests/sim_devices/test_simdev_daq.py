@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from drivers.daq import SerialDaq
-from rig.errors import DeviceTimeout, LinkError
-from rig.records import SampleBlock
+from rig.core.errors import DeviceTimeout, LinkError
+from rig.core.records import SampleBlock
 from rig.wiring import RigDevices, open_daq
 from sim.devices.rig import SimulatedRig
 

@@ -7,8 +7,8 @@ from collections.abc import Callable
 import pytest
 
 from drivers.daq import DaqStatusEvent
-from rig.config import RigConfig
-from rig.errors import InputError
+from rig.core.config import RigConfig
+from rig.core.errors import InputError
 from rig.wiring import RigDevices
 from sim.devices.rig import SimulatedRig
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.config import RigConfig, SerialPortConfig, load_rig_config
-from rig.errors import DeviceTimeout, LinkError
+from rig.core.config import RigConfig, SerialPortConfig, load_rig_config
+from rig.core.errors import DeviceTimeout, LinkError
 from rig.wiring import RigDevices, open_daq, open_rig, open_supply
 from sim.devices.rig import SimulatedRig
 from sim.devices.world import SimWorld, VirtualClock

@@ -9,7 +9,7 @@ import pytest
 
 from drivers.scpi import command_header
 from drivers.supply import ramp_steps
-from rig.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
+from rig.core.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
 from rig.wiring import RigDevices, open_supply
 from sim.devices.rig import SimulatedRig
 

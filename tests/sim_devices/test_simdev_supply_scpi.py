@@ -10,8 +10,8 @@ import pytest
 
 from drivers.supply import ScpiSupply
 from drivers.testing import ScriptedTransport
-from rig.config import RigConfig, SupplyCommands
-from rig.errors import DeviceFault
+from rig.core.config import RigConfig, SupplyCommands
+from rig.core.errors import DeviceFault
 from rig.wiring import RigDevices, open_supply
 from sim.devices.rig import SimulatedRig
 
@@ -97,7 +97,7 @@ def test_semicolon_commands_keywords_nr3_and_remote_over_a_raw_socket(
 
 
 def test_nr3_transcript_with_remote_slew_and_opc() -> None:
-    from rig.config import default_rig_config
+    from rig.core.config import default_rig_config
 
     c = default_rig_config()
     cfg = c.supply.model_copy(update={"commands": SCPI, "slew_rate_A_s": 5.0})
