@@ -51,6 +51,11 @@ def timing(tmp: Path) -> dict[str, Any]:
         {"sensor_delay": {"enabled": True, "delay_ms": 1.0}}))
     out = tmp / "table1"
     record_campaign(camp, cfg, out)
+    # compile (or load from numba's cache) every kernel outside the clock: a first run on a
+    # new machine compiles once, then never again
+    warm = sorted(p for p in out.glob("*.csv") if p.name != "index.csv")[:6]
+    analyse_recording(read_recordings([warm[0]])[0], ("hysteretic_biviscous", "nvep"))
+    diagnose(load_cases(warm))
     t0 = time.perf_counter()
     recs = read_recordings([out])
     for r in recs:
@@ -125,6 +130,12 @@ def main() -> int:
     ap.add_argument("--skip-table", action="store_true")
     ap.add_argument("--json", metavar="OUT", help="write every figure and run as JSON")
     args = ap.parse_args()
+    # one BLAS thread, as `rig fit` and `rig diagnose` run
+    from threadpoolctl import threadpool_limits
+
+    from rig.executor import BLAS_THREADS
+
+    threadpool_limits(limits=BLAS_THREADS)
     doc: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)

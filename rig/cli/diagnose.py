@@ -132,7 +132,21 @@ def select_cases(
 
 
 def run(args: argparse.Namespace) -> int:
-    """Handler of ``rig diagnose``."""
+    """Handler of ``rig diagnose``: with one BLAS thread, as ``rig fit`` runs its fits.
+
+    The diagnosis solves thousands of small least-squares problems; a BLAS thread pool spins
+    on each one and, on a busy machine, costs far more than it gives (the 54-test benchmark:
+    236 s with the default pool, 162 s with one thread, at load 10 on 2 cores).
+    """
+    from threadpoolctl import threadpool_limits
+
+    from rig.executor import BLAS_THREADS
+
+    with threadpool_limits(limits=BLAS_THREADS):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from rig.diagnose import report
