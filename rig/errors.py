@@ -24,6 +24,9 @@ Vendor exceptions (pyserial, pymodbus, h5py) are translated at the edge with ``r
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 
 class RigError(Exception):
     """Base of every error rig reports to a user."""
@@ -92,10 +95,14 @@ class DeviceFault(DeviceError):
 
 
 class InterlockTrip(RigError):
-    """A safety interlock tripped; ``reason`` says which limit and the value seen."""
+    """A safety interlock tripped; ``reason`` says which limit and the value seen.
 
-    def __init__(self, reason: str) -> None:
+    ``data`` holds them for the log (``limit``, and ``value``/``threshold`` where there are).
+    """
+
+    def __init__(self, reason: str, data: Mapping[str, Any] | None = None) -> None:
         self.reason = reason
+        self.data: dict[str, Any] = dict(data or {})
         super().__init__(reason)
 
 

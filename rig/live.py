@@ -4,8 +4,8 @@ Both are sinks (:class:`rig.sinks.Sink`) fed by the engine, and both render from
 :class:`CampaignStatus`, which follows the records: progress over the test matrix with an ETA
 (mean duration of the tests finished in this session times the tests left, on an injected clock),
 the current test and cycle, the latest fit (linear characterisation and every model's parameters
-and errors), the interlock status (``OK`` until an event of kind ``trip``/``interlock`` or
-``fault`` arrives) and the lost-frame and CRC-error counts from the sample blocks.
+and errors), the interlock status (``OK`` until an event of kind ``trip`` or ``fault``
+arrives; :mod:`rig.core.events`) and the lost-frame and CRC-error counts from the sample blocks.
 
 * :class:`LiveView` draws a :mod:`rich` panel, refreshed at most every ``refresh_s`` on blocks and
   at once on tests, cycles, fits and events. ``render()`` returns the panel, so it can be printed
@@ -44,13 +44,16 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from rig.core.events import FAULT_KINDS, TRIP_KINDS, EventKind
 from rig.live_plots import loop_plot, scatter_plot
 from rig.log import SpecLike, TestSetpoint
 from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 from rig.sinks import BaseSink
 
-TRIP_KINDS = ("trip", "interlock")
-FAULT_KINDS = ("fault",)
+
+def _fit_notes(st: CampaignStatus) -> str:
+    return (f"{st.late_fits} late fit(s) not shown, {st.nominal_f_cycles} cycle(s) at the "
+            "nominal frequency")
 
 
 def fmt(v: Any, digits: int = 4) -> str:
@@ -109,6 +112,8 @@ class CampaignStatus:
     banner: dict[str, str] | None = None         # the last trip/fault: what, device, state
     overruns: int = 0
     saturated_frames: int = 0
+    late_fits: int = 0                           # fits back after their test had ended
+    nominal_f_cycles: int = 0                    # cycles fitted at the nominal frequency
 
     def __post_init__(self) -> None:
         self.started = self.clock()
@@ -162,6 +167,10 @@ class CampaignStatus:
     def event(self, event: EventRecord) -> None:
         """Remember the event; trips and faults change the interlock status."""
         self.events.append((self.elapsed, event))
+        if event.kind == EventKind.LATE_FIT:
+            self.late_fits += 1
+        elif event.kind == EventKind.FREQUENCY_FALLBACK:
+            self.nominal_f_cycles += 1
         if event.kind in TRIP_KINDS:
             self.interlock = f"TRIPPED: {event.message}"
         elif event.kind in FAULT_KINDS:
@@ -171,7 +180,7 @@ class CampaignStatus:
                            "what": event.message, "device": _device_of(event),
                            "state": "motion stopping: safe state pending",
                            "test": event.test_id or "-"}
-        elif event.kind == "safe_state" and self.banner is not None:
+        elif event.kind == EventKind.SAFE_STATE and self.banner is not None:
             ok = bool(event.data.get("confirmed", False))
             self.banner["state"] = ("safe: actuator stopped and disabled, coil at 0 A and "
                                     "off, DAQ stopped" if ok else
@@ -315,6 +324,8 @@ class LiveView(BaseSink):
         style = "green" if st.interlock == "OK" else "bold red"
         info.add_row("interlocks", Text(st.interlock, style=style))
         info.add_row("lost frames", f"{st.lost_frames}  (CRC errors {st.crc_errors})")
+        if st.late_fits or st.nominal_f_cycles:
+            info.add_row("fit notes", _fit_notes(st))
         parts: list[RenderableType] = [bar, info]
         fit = st.last_fit
         if fit is not None:
@@ -358,6 +369,8 @@ class LiveView(BaseSink):
         out.append(Text(line[:inner], no_wrap=True, overflow="ellipsis"))
         frames = (f"lost frames {st.lost_frames} (CRC {st.crc_errors}, overruns {st.overruns},"
                   f" saturated {st.saturated_frames})")
+        if st.late_fits or st.nominal_f_cycles:
+            frames += f"  {_fit_notes(st)}"
         style = "green" if st.interlock == "OK" else "bold red"
         status = Text("interlocks ")
         status.append("OK" if st.interlock == "OK" else st.interlock.split(":", 1)[0],

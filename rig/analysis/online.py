@@ -2,7 +2,10 @@
 
 The engine cuts the sample stream into cycles (:class:`CycleSplitter`) and hands each to
 :func:`fit_cycle` in a worker, so acquisition never waits for a fit. Bouc-Wen is not in the
-default on-line set: its time integration costs about a second per cycle.
+default on-line set: its time integration costs about a second per cycle. Each recorded
+cycle's frequency is measured from its mid-level crossings (:func:`estimate_cycle_frequency`);
+while settling, the engine compares :func:`cycle_stats` from cycle to cycle (the Ceq of
+:func:`rig.analysis.linear.characterise`, the same as the fits report).
 """
 
 from __future__ import annotations
@@ -118,3 +121,63 @@ class CycleSplitter:
         self._buf = [data[keep_from:]]
         self._start = 0 if start is not None else None
         return out
+
+
+@dataclass(frozen=True)
+class CycleStats:
+    """What settling compares from cycle to cycle."""
+
+    amplitude_m: float
+    force_pp_n: float
+    ceq_ns_m: float
+
+
+def cycle_stats(t: Array, x: Array, F: Array, frequency_hz: float) -> CycleStats:
+    """Displacement amplitude (fundamental), peak-to-peak force and Ceq (eq 3) of one cycle."""
+    t = np.asarray(t, dtype=float)
+    kin = fourier_kinematics(t, x, frequency_hz)
+    lin = characterise(t, kin.x - kin.coef[0], kin.v, F, frequency_hz)
+    ceq = lin.Ceq_Ns_m if math.isfinite(lin.Ceq_Ns_m) else 0.0
+    return CycleStats(lin.amplitude_m, float(np.max(F) - np.min(F)), ceq)
+
+
+@dataclass(frozen=True)
+class FrequencyEstimate:
+    """A cycle's frequency, or the nominal one when it could not be measured (``why``)."""
+
+    frequency_hz: float
+    measured: bool
+    why: str = ""
+
+
+def estimate_cycle_frequency(t: Array, x: Array, nominal_hz: float, points: int = 6,
+                             tolerance: float = 0.02) -> FrequencyEstimate:
+    """The frequency of one whole cycle from its two mid-level crossings.
+
+    The cycle runs from an upward crossing of its mean level to just before the next one;
+    each crossing is placed by a straight line through the ``points`` samples at that end.
+    A cycle too short for that, with no upward slope at an end, or whose estimate is more than
+    ``tolerance`` off ``nominal_hz`` (a malformed cycle) gets ``nominal_hz``, not measured.
+    """
+    k = min(points, len(t) // 4)
+    if k < 2:
+        return FrequencyEstimate(nominal_hz, False, f"a cycle of {len(t)} samples is too short")
+    m = float(np.mean(x))
+
+    def crossing(ts: Array, xs: Array) -> float:
+        slope, icpt = np.polyfit(ts - ts[0], xs, 1)
+        return float(ts[0] + (m - icpt) / slope) if slope > 0 else math.nan
+
+    span = crossing(t[-k:], x[-k:]) - crossing(t[:k], x[:k])
+    f = 1.0 / span if span > 0 else math.nan  # nan > 0 is False too
+    if not math.isfinite(f):
+        return FrequencyEstimate(nominal_hz, False, "no upward mid-level crossing at an end")
+    if abs(f / nominal_hz - 1.0) >= tolerance:
+        return FrequencyEstimate(nominal_hz, False, f"the crossings give {f:.4g} Hz, more than "
+                                 f"{100 * tolerance:g} % off the nominal {nominal_hz:g} Hz")
+    return FrequencyEstimate(f, True)
+
+
+def cycle_frequency(t: Array, x: Array, nominal_hz: float, points: int = 6) -> float:
+    """:func:`estimate_cycle_frequency`, its frequency only (``nominal_hz`` on a fallback)."""
+    return estimate_cycle_frequency(t, x, nominal_hz, points).frequency_hz

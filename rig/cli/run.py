@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rig.core.events import EventKind
 from rig.errors import ConfigError, InputError
 
 if TYPE_CHECKING:
@@ -528,6 +529,13 @@ def _ms(s: float) -> str:
     return "-" if math.isnan(s) else f"{s * 1e3:.0f} ms"
 
 
+#: The events the summary at the end of ``rig run`` lists.
+_SUMMARY_KINDS = frozenset({
+    EventKind.TRIP, EventKind.FAULT, EventKind.INTERRUPT, EventKind.ERROR,
+    EventKind.SETTLE_TIMEOUT, EventKind.FIT_TIMEOUT, EventKind.FIT_FAILED, EventKind.FAULT_RESET,
+    EventKind.LATE_FIT, EventKind.FREQUENCY_FALLBACK})
+
+
 def _print_summary(s: RunSummary, campaign: Campaign, total: int, skipped: int,
                    log_path: Path) -> None:
     done = skipped + len(s.completed)
@@ -541,8 +549,7 @@ def _print_summary(s: RunSummary, campaign: Campaign, total: int, skipped: int,
               f"p99 {_ms(s.latency_percentile(99))}")
     print(f"samples {s.samples}, lost frames {s.lost_frames}, CRC errors {s.crc_errors}")
     for ev in s.events:
-        if ev.kind in ("trip", "fault", "interrupt", "error", "settle_timeout", "fit_timeout",
-                       "fit_failed", "fault_reset"):
+        if ev.kind in _SUMMARY_KINDS:
             who = f" [{ev.test_id}]" if ev.test_id else ""
             print(f"event {ev.kind}{who}: {ev.message}")
     if s.safe_state_confirmed:
