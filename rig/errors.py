@@ -12,7 +12,6 @@ those into a one-line message and a non-zero exit status, never a traceback::
     ├── DeviceError               a device misbehaved (names the device)
     │   ├── DeviceTimeout         no answer within the configured time
     │   ├── LinkError             the transport dropped or could not be opened
-    │   ├── FrameError            bytes arrived but failed framing or CRC
     │   ├── ProtocolError         a well-formed reply that violates the protocol
     │   └── DeviceFault           the device reports a fault of its own (fault code)
     ├── InterlockTrip             a safety limit tripped during a test
@@ -20,6 +19,9 @@ those into a one-line message and a non-zero exit status, never a traceback::
     └── LogError                  the campaign log cannot be created, read or resumed
 
 Vendor exceptions (pyserial, pymodbus, h5py) are translated at the edge with ``raise ... from err``.
+A DAQ frame that fails its framing or CRC is not an error: the driver counts it
+(``SampleBlock.crc_errors``, ``lost_frames``) and resynchronises; too many lost frames in a
+test are an interlock trip.
 """
 
 from __future__ import annotations
@@ -76,10 +78,6 @@ class DeviceTimeout(DeviceError):
 
 class LinkError(DeviceError):
     """The transport to the device dropped or could not be opened."""
-
-
-class FrameError(DeviceError):
-    """Bytes arrived but failed framing or their CRC."""
 
 
 class ProtocolError(DeviceError):

@@ -375,8 +375,8 @@ class InlineFitter(_FitResults):
     """Fits each cycle at once, in the caller's thread (no worker).
 
     Deterministic, so the engine's logic can be tested on a virtual clock: a result is handed
-    back by the ``lag_polls``-th :meth:`poll` after its submission (0: the next one), the lag
-    of a busy worker counted in polls instead of seconds. :meth:`kill` makes it dead, as a
+    back by the first :meth:`poll` after its submission, or ``lag_polls`` polls later (the lag
+    of a busy worker, counted in polls instead of seconds). :meth:`kill` makes it dead, as a
     worker that died would be.
     """
 

@@ -140,6 +140,7 @@ def rig_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "rig", "run", *args]
 
 
+@pytest.mark.slow
 def test_a_run_from_the_command_line_then_resume_after_ctrl_c(tmp_path: Path) -> None:
     """A real `rig run` process: SIGINT mid-campaign ends safe (exit 130), the log is intact
     and `--resume` finishes it with every test once; the default log goes to runs/."""
@@ -196,6 +197,7 @@ def test_a_run_from_the_command_line_then_resume_after_ctrl_c(tmp_path: Path) ->
     assert not journal_path(log).exists() and "journal " in done.stdout
 
 
+@pytest.mark.slow
 def test_resume_with_another_campaign_is_refused(tmp_path: Path, capsys) -> None:
     camp = write(tmp_path, "c.toml", SMALL.replace("[0.0, 1.0]", "[0.0]").replace(
         "[2.0, 3.0]", "[3.0]"))

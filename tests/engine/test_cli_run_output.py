@@ -17,7 +17,7 @@ from rig.cli import main
 from rig.config import default_rig_config, dump_rig_config
 from rig.recording import read_recordings
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]  # on the device emulators
 
 ROOT = Path(__file__).resolve().parents[2]
 

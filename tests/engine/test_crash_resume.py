@@ -140,6 +140,7 @@ def fingerprint(v: Any) -> dict[str, Any]:
                                 sort_keys=True) for f in fits]}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_sigkill_at_random_points_then_resume(server: ForkServer, tmp_path: Path) -> None:
     camp = tmp_path / "crash.toml"

@@ -13,7 +13,7 @@ from rig.log import open_log
 from sequences.campaign import CurrentStep
 from sequences.sequencer import PlanOptions
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]  # on the device emulators
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from engine_helpers import campaign, rig_config, run_on_sim
 from rig.log import open_log
 from sim.config import SimConfig
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]  # on the device emulators
 
 
 def test_overruns_and_saturation_are_logged_events(tmp_path: Path) -> None:

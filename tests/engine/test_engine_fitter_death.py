@@ -16,10 +16,10 @@ from engine_helpers import campaign, run_on_sim
 
 from rig.engine import EngineOptions, ProcessFitter
 from rig.log import open_log
-from rig.records import CycleRecord, EventRecord
+from rig.records import CycleRecord
 from rig.sinks import BaseSink
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]  # on the device emulators
 
 
 class KillFitter(BaseSink):
@@ -78,24 +78,5 @@ def test_a_killed_worker_stops_the_test_safely_and_it_is_not_complete(tmp_path: 
         assert [e.kind for e in att.events()][-2:] == ["fault", "safe_state"]
 
 
-def test_with_the_pause_policy_the_worker_is_restarted_and_the_retry_completes(
-        tmp_path: Path) -> None:
-    camp = campaign(currents_A=[0.0], frequencies_Hz=[2.0, 3.0])
-    ids = [t.test_id for t in camp.tests()]
-    killer = KillFitter(at_cycle=2)
-    asked: list[EventRecord] = []
-
-    def operator(event: EventRecord) -> str:
-        asked.append(event)
-        return "retry"
-
-    run = run_on_sim(tmp_path, camp, options=_options("pause"), extra_sinks=[killer],
-                     operator=operator)  # type: ignore[arg-type]
-    assert run.error is None
-    s = run.summary
-    assert s.outcome == "completed", s.reason
-    assert s.completed == ids and len(asked) == 1 and "died" in asked[0].message
-    assert [e.kind for e in s.events].count("fitter_restart") == 1
-    assert run.state.safe
-    with open_log(run.log_path) as r:
-        assert [len(v.fits()) for v in r.tests()] == [3, 3]
+# The restart of a dead fitter and the retry that completes: tests/engine/test_engine_logic.py
+# (test_a_dead_fitter_stops_the_test_and_a_retry_gets_a_new_one), on the fakes.

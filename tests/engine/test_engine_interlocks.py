@@ -10,14 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from engine_helpers import Recorder, campaign, recalibrated, rig_config, run_on_sim
+from engine_helpers import campaign, recalibrated, rig_config, run_on_sim
 
 from rig.log import open_log
 from rig.records import CycleRecord
 from rig.sinks import BaseSink
 from sim.config import SimConfig
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.timeout(90), pytest.mark.slow]  # on the device emulators
 
 
 def sim_with(**sections: Any) -> SimConfig:
@@ -144,13 +144,5 @@ def test_trip_values_are_the_measured_ones(tmp_path: Path) -> None:
     assert run.recorder.kinds("end") == [(camp.tests()[0].test_id, False)]
 
 
-def test_recorder_sees_the_trip_before_the_test_ends(tmp_path: Path) -> None:
-    camp = campaign(**ONE_TEST)
-    rec = Recorder()
-    run = run_on_sim(tmp_path, camp, config=rig_config(max_force_N=1500.0), extra_sinks=[rec])
-    kinds = [k if k != "event" else f"event:{r.kind}" for k, r in rec.items if k != "block"]
-    i = kinds.index("event:trip")
-    assert kinds[i:i + 3] == ["event:trip", "event:safe_state", "end"]
-    assert run.state.safe
-
-
+# The order trip, safe_state, end seen by a sink: test_engine_logic.py on the fakes
+# (test_a_block_beyond_a_limit_trips_and_leaves_the_rig_safe).

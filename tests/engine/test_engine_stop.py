@@ -21,7 +21,7 @@ from sim.config import SimConfig
 from sim.devices.rig import start_simulated_rig
 from sim.physics.plant import PhysicsPlant
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.timeout(90), pytest.mark.slow]  # on the device emulators
 
 
 class CtrlC(BaseSink):
@@ -129,20 +129,8 @@ def test_pause_policy_retries_after_a_fault_and_completes(tmp_path: Path) -> Non
     assert run.state.safe and run.state.drive_fault_code == 0
 
 
-def test_pause_policy_skip_and_stop(tmp_path: Path) -> None:
-    sim = SimConfig.model_validate({"devices": {"actuator": {"faults": {  # in test 2, once
-        "fault_at_start": 2, "fault_after_start_s": 2.0, "fault_code": 4}}}})
-    camp = campaign(currents_A=[1.0], record_cycles=6)
-    opts = EngineOptions(on_trip="pause", heartbeat_timeout_s=3.0, handle_sigint=False)
-    ids = [t.test_id for t in camp.tests()]
-    skip = run_on_sim(tmp_path, camp, sim=sim, options=opts, operator=lambda ev: "skip",
-                      log_name="skip.h5")
-    assert skip.summary.outcome == "completed"
-    assert skip.summary.completed == [ids[0]] and skip.summary.incomplete == [ids[1]]
-    stop = run_on_sim(tmp_path, camp, sim=sim, options=opts, operator=lambda ev: "stop",
-                      log_name="stop.h5")
-    assert stop.summary.outcome == "stopped" and stop.summary.completed == [ids[0]]
-    assert skip.state.safe and stop.state.safe
+# Skip and stop after a fault with the pause policy: test_engine_logic.py on the fakes
+# (test_pause_policy_skip_goes_on_with_the_next_test_and_stop_ends).
 
 
 def test_campaign_outside_the_envelope_is_refused_before_anything_moves(tmp_path: Path) -> None:

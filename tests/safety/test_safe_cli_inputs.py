@@ -124,6 +124,7 @@ def test_wrong_types_in_rig_and_sim_configs_are_refused(
                  "sim.toml", "field 'seed'")
 
 
+@pytest.mark.slow
 def test_a_reader_that_goes_away_does_not_stop_the_campaign(tmp_path: Path) -> None:
     """``rig run ... --plain | head -3``: the view ends, the campaign completes, exit 0."""
     (tmp_path / "c.toml").write_text(CAMPAIGN)

@@ -19,7 +19,7 @@ import pytest
 
 from rig.log import open_log
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]  # on the device emulators
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = """\
