@@ -12,7 +12,6 @@ those into a one-line message and a non-zero exit status, never a traceback::
     ├── DeviceError               a device misbehaved (names the device)
     │   ├── DeviceTimeout         no answer within the configured time
     │   ├── LinkError             the transport dropped or could not be opened
-    │   ├── FrameError            bytes arrived but failed framing or CRC
     │   ├── ProtocolError         a well-formed reply that violates the protocol
     │   └── DeviceFault           the device reports a fault of its own (fault code)
     ├── InterlockTrip             a safety limit tripped during a test
@@ -20,9 +19,15 @@ those into a one-line message and a non-zero exit status, never a traceback::
     └── LogError                  the campaign log cannot be created, read or resumed
 
 Vendor exceptions (pyserial, pymodbus, h5py) are translated at the edge with ``raise ... from err``.
+A DAQ frame that fails its framing or CRC is not an error: the driver counts it
+(``SampleBlock.crc_errors``, ``lost_frames``) and resynchronises; too many lost frames in a
+test are an interlock trip.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 
 class RigError(Exception):
@@ -75,10 +80,6 @@ class LinkError(DeviceError):
     """The transport to the device dropped or could not be opened."""
 
 
-class FrameError(DeviceError):
-    """Bytes arrived but failed framing or their CRC."""
-
-
 class ProtocolError(DeviceError):
     """A well-formed reply that violates the protocol (unexpected echo, exception code)."""
 
@@ -92,10 +93,14 @@ class DeviceFault(DeviceError):
 
 
 class InterlockTrip(RigError):
-    """A safety interlock tripped; ``reason`` says which limit and the value seen."""
+    """A safety interlock tripped; ``reason`` says which limit and the value seen.
 
-    def __init__(self, reason: str) -> None:
+    ``data`` holds them for the log (``limit``, and ``value``/``threshold`` where there are).
+    """
+
+    def __init__(self, reason: str, data: Mapping[str, Any] | None = None) -> None:
         self.reason = reason
+        self.data: dict[str, Any] = dict(data or {})
         super().__init__(reason)
 
 
