@@ -1,6 +1,6 @@
 """Evidence for a candidate effect, and forward selection of the effects the data demand.
 
-A candidate fitted on top of the current model (:mod:`rig.diagnose.effects`) is **accepted**
+A candidate fitted on top of the current model (:mod:`rig.diagnose.candidates`) is **accepted**
 only when every one of these holds:
 
 1. **information criterion**: ``dBIC = sum_i n_eff,i ln(RSS1_i / RSS0_i) + k ln(sum_i n_eff,i)
@@ -33,16 +33,10 @@ import numpy as np
 
 from rig.analysis.fitting import effective_samples
 from rig.diagnose import model as M
+from rig.diagnose.candidates import CANDIDATES, Candidate
 from rig.diagnose.cases import Case
-from rig.diagnose.effects import (
-    CANDIDATES,
-    Candidate,
-    Context,
-    Point,
-    Profile,
-    profile_indices,
-)
 from rig.diagnose.locate import describe, locate
+from rig.diagnose.profile import Context, Point, Profile, profile_indices
 
 Array = np.ndarray
 

@@ -171,7 +171,7 @@ def sim_tables(
         t[f"plant.damper.nvep.{name}"] = dict(law)
     gas: dict[str, Any] = {}
     if "accumulator" in effects:
-        from rig.diagnose.effects import gas_from_spring
+        from rig.diagnose.candidates.linear import gas_from_spring
 
         a = effects["accumulator"]
         g = gas_from_spring(a["k"], a.get("k2", 0.0), rod, kappa=a.get("kappa", 0.0),

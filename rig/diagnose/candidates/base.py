@@ -1,0 +1,75 @@
+"""The candidate base class and its bounded shared parameters."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rig.diagnose.cases import Case
+from rig.diagnose.profile import Context, Profile
+
+
+@dataclass(frozen=True)
+class Param:
+    """One shared parameter: model key (SI), reported name and scale, physical bounds (SI)."""
+
+    key: str
+    out: str
+    scale: float
+    lower: float
+    upper: float
+
+
+
+class Candidate:
+    """Base class: a named effect with bounded shared parameters."""
+
+    name = ""
+    linear = False  # a linear candidate's estimate is refined at the refitted shape parameters
+    params: tuple[Param, ...] = ()
+    primary: tuple[str, ...] = ()  # keys that must be away from the null and the bounds
+    k = 1  # shared parameters counted by the information criterion
+    summary = ""
+
+    def blocked(self, ctx: Context) -> str | None:
+        """Why the data cannot reveal this effect (None: they can)."""
+        return None
+
+    def profile(self, ctx: Context) -> Profile:  # pragma: no cover - abstract
+        """Fit the candidate's shared parameters on top of the current model."""
+        raise NotImplementedError
+
+    def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
+        """Effect-specific evidence (adds to ``ev``); returns the reasons it fails."""
+        return []
+
+    def interval(self, key: str, lo: float, hi: float) -> tuple[str, list[float]]:
+        """A bootstrap interval of model parameter ``key`` in reported units."""
+        q = self.param(key)
+        return q.out, [lo * q.scale, hi * q.scale]
+
+    def param(self, key: str) -> Param:
+        """The parameter with model key ``key``."""
+        for p in self.params:
+            if p.key == key:
+                return p
+        raise KeyError(key)
+
+    def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
+        """Parameters in reported units."""
+        return {q.out: float(p[q.key]) * q.scale for q in self.params if q.key in p}
+
+    def bound_problem(self, p: Mapping[str, float]) -> str | None:
+        """A primary parameter at (or outside) a physical bound, or at the null."""
+        for key in self.primary:
+            q = self.param(key)
+            val = p[key]
+            if not (q.lower <= val <= q.upper):
+                return f"{q.out} = {val * q.scale:.4g} outside its physical range"
+            for bnd, which in ((q.lower, "lower"), (q.upper, "upper")):
+                if abs(val - bnd) <= 1e-9 * max(1.0, abs(bnd)):
+                    return f"{q.out} at its {which} bound ({val * q.scale:.4g})"
+            if val == 0.0:
+                return f"{q.out} at the null (0)"
+        return None

@@ -1,0 +1,273 @@
+"""How candidates fill their profiles: closed-form quadratic forms and grids of refits.
+
+* **linear** candidates add force regressors ``Z beta``; with the NVEP shape parameters at the
+  current model's values the cost of every test is an exact quadratic in ``beta`` after
+  projecting out the NVEP's linear columns (variable projection): :func:`quad_forms`;
+* **grid** candidates change the kinematics or the force map; the per-test NVEP is refitted at
+  every grid point (warm-started along the grid, with a projected restart), then the grid is
+  refined around its best point: :func:`grid_profile`, :func:`refine_grid`,
+  :func:`pattern_search`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from rig.diagnose import model as M
+from rig.diagnose.cases import Case
+from rig.diagnose.profile import (
+    Array,
+    Context,
+    GridProfile,
+    Option,
+    Profile,
+    QuadProfile,
+    merge,
+    vertex,
+)
+
+POLYTROPIC = 1.4  # adiabatic nitrogen: the polytropic index assumed where none is fitted
+
+
+def linear_profile(ctx: Context, opts: list[Option], labels: list[str]) -> Profile:
+    """A profile of linear options, costed on every sample."""
+    n = np.array([float(c.n) for c in ctx.cases])
+    return Profile(opts, labels, ctx.null_full, ctx.neff, n)
+
+
+def grid_result(ctx: Context, opts: list[Option], labels: list[str]) -> Profile:
+    """A profile of grid options, costed on the profile samples."""
+    return Profile(opts, labels, ctx.null, ctx.neff, ctx.n_sub)
+
+
+Regressor = Callable[[Case, M.View, Array, Array], Array]
+
+
+def on_view(case: Case, vw: M.View, arr: Array, idx: Array) -> Array:
+    """A per-sample array of the test on the view's samples."""
+    return arr if len(vw.x) == case.n else arr[idx]
+
+
+def quad_forms(
+    ctx: Context, regress: Regressor, keys: tuple[str, ...],
+    lower: Array, upper: Array, fixed: dict[str, float] | None = None,
+) -> QuadProfile:
+    """Per-test quadratic forms of regressors with the NVEP linear columns projected out."""
+    return quad_forms_many(ctx, [regress], keys, lower, upper, [fixed or {}])[0]
+
+
+def quad_forms_many(
+    ctx: Context, regressors: Sequence[Regressor], keys: tuple[str, ...],
+    lower: Array, upper: Array, fixed: Sequence[dict[str, float]],
+) -> list[QuadProfile]:
+    """:func:`_quad_forms` for several regressors of the same keys (one projection per test)."""
+    n, k, m = len(ctx.cases), len(keys), len(regressors)
+    c0 = np.zeros(n)
+    g = np.zeros((m, n, k))
+    H = np.zeros((m, n, k, k))
+    for t, (case, q) in enumerate(zip(ctx.cases, ctx.q, strict=True)):
+        idx = np.arange(case.n)
+        vw = M.view(case, ctx.effects, None, q)
+        rows = np.ones(len(vw.x), dtype=bool)
+        if vw.pick is not None:
+            rows[:] = False
+            rows[vw.pick] = True
+        if vw.fit is not None:
+            rows &= vw.fit
+        if rows.sum() < 12:
+            c0[t] = ctx.null_full[t]
+            continue
+        r_all = case.F - M.predict(case, vw, q)
+        other = np.ones(len(vw.x), dtype=bool) if vw.pick is None else np.isin(
+            np.arange(len(vw.x)), vw.pick)
+        other &= ~rows
+        y = M.target(vw, q)[rows]
+        A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
+        Q, _ = np.linalg.qr(A)
+        yp = y - Q @ (Q.T @ y)
+        c0[t] = float(yp @ yp) + float(r_all[other] @ r_all[other])
+        for j, regress in enumerate(regressors):
+            Z = regress(case, vw, q, idx)[rows]
+            Zp = Z - Q @ (Q.T @ Z)
+            g[j, t] = Zp.T @ yp
+            H[j, t] = Zp.T @ Zp
+    return [QuadProfile(keys, c0.copy(), g[j], H[j], lower, upper, dict(fixed[j]))
+            for j in range(m)]
+
+
+
+
+LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift")
+
+
+def shift_regressors(
+    effects: Mapping[str, Mapping[str, float]], case: Case, vw: M.View, q: Array, idx: Array
+) -> tuple[list[tuple[str, str]], list[Array], list[float], list[float]]:
+    """Force regressors of the linear effects in the model, for a shift of their parameters.
+
+    Returns the (effect, key) names, the columns, and the shifts' bounds (keeping each
+    parameter within its physical range).
+    """
+    keys: list[tuple[str, str]] = []
+    cols: list[Array] = []
+    lo: list[float] = []
+    hi: list[float] = []
+    if "accumulator" in effects:
+        acc = effects["accumulator"]
+        k = acc.get("k", 0.0)
+        kappa = acc.get("kappa", 0.0)
+        if kappa != 0.0:
+            keys.append(("accumulator", "k"))
+            cols.append(M.gas_shape(vw.x, kappa, acc.get("n", POLYTROPIC)))
+            lo.append(-k)
+            hi.append(1e6 - k)
+        else:
+            keys += [("accumulator", "k"), ("accumulator", "k2")]
+            cols += [vw.x, vw.x * vw.x]
+            lo += [-k, -1e8]
+            hi += [1e6 - k, 1e8]
+    if "inertia" in effects:
+        m = effects["inertia"].get("m", 0.0)
+        keys.append(("inertia", "m"))
+        cols.append(vw.a)
+        lo.append(-m)
+        hi.append(50.0 - m)
+    if "friction" in effects:
+        f = effects["friction"]
+        keys.append(("friction", "Fs"))
+        cols.append(np.tanh(vw.v / max(f.get("vs", 1e-3), 1e-7)))
+        lo.append(-f.get("Fs", 0.0))
+        hi.append(1000.0 - f.get("Fs", 0.0))
+    if "thermal_drift" in effects:
+        visc, _yld = M.nvep_parts(q, vw.x, vw.v)
+        b = effects["thermal_drift"].get("beta", 0.0)
+        keys.append(("thermal_drift", "beta"))
+        cols.append(-on_view(case, vw, case.heat, idx) * visc)
+        lo.append(-b)
+        hi.append(0.2 - b)
+    return keys, cols, lo, hi
+
+
+def shift_forms(
+    effects: Mapping[str, Mapping[str, float]], case: Case, q: Array, idx: Array
+) -> tuple[list[tuple[str, str]], Array, Array, list[float], list[float]]:
+    """The linear effects' regressors' Z'r and Z'Z (NVEP columns projected out)."""
+    vw = M.view(case, effects, idx, q)
+    keys, cols, lo, hi = shift_regressors(effects, case, vw, q, idx)
+    rows = np.ones(len(vw.x), dtype=bool)
+    if vw.pick is not None:
+        rows[:] = False
+        rows[vw.pick] = True
+    if vw.fit is not None:
+        rows &= vw.fit
+    if not keys or rows.sum() < 12:
+        k = len(keys)
+        return keys, np.zeros(k), np.zeros((k, k)), lo, hi
+    y = M.target(vw, q)[rows]
+    A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
+    r = y - A @ np.concatenate([q[:4], [q[7]]])
+    Z = np.column_stack(cols)[rows]
+    Q, _ = np.linalg.qr(A)
+    Zp = Z - Q @ (Q.T @ Z)
+    rp = r - Q @ (Q.T @ r)
+    return keys, Zp.T @ rp, Zp.T @ Zp, lo, hi
+
+
+def grid_profile(
+    ctx: Context, name: str, points: Sequence[dict[str, float]],
+    skip: Callable[[int, dict[str, float]], bool] | None = None, restart: bool = True,
+) -> GridProfile:
+    """Evaluate ``points`` (in order, warm-starting along the list) on every test.
+
+    With linear effects in the model their shift's quadratic forms are kept per point (see
+    :class:`GridProfile`).
+    """
+    n, m = len(ctx.cases), len(points)
+    C = np.zeros((n, m))
+    lin = [e for e in LINEAR_EFFECTS if e in ctx.effects]
+    G = HH = None
+    keys: list[tuple[str, str]] = []
+    lo: list[float] = []
+    hi: list[float] = []
+    for t, (case, q, idx) in enumerate(zip(ctx.cases, ctx.q, ctx.idx, strict=True)):
+        qs = q
+        for j, p in enumerate(points):
+            eff = ctx.with_effect(name, p)
+            if skip is not None and skip(t, p):
+                C[t, j] = ctx.null[t]
+                continue
+            ev = M.evaluate(case, eff, qs, idx, iters=1, restart=restart)
+            C[t, j] = ev.cost
+            qs = ev.q
+            if lin:
+                keys, g, H, lo, hi = shift_forms(eff, case, ev.q, idx)
+                if G is None or HH is None:
+                    G = np.zeros((n, m, len(keys)))
+                    HH = np.zeros((n, m, len(keys), len(keys)))
+                G[t, j] = g
+                HH[t, j] = H
+    if G is None or not keys:
+        return GridProfile(list(points), C)
+    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi))
+
+
+def refine_grid(
+    ctx: Context, name: str, gp: GridProfile, key: str, log_scale: bool,
+    skip: Callable[[int, dict[str, float]], bool] | None = None,
+) -> GridProfile:
+    """Add midpoints around the best point and the vertex of a parabola through the best three."""
+    w = np.ones(len(ctx.cases))
+    j = gp.best(ctx.null, w, ctx.neff)[0]
+    vals = [p[key] for p in gp.points]
+    order = np.argsort(vals)
+    pos = int(np.flatnonzero(order == j)[0])
+    new: list[float] = []
+
+    def mid(a: float, b: float) -> float:
+        return math.sqrt(a * b) if (log_scale and a > 0 and b > 0) else 0.5 * (a + b)
+
+    for nb in (pos - 1, pos + 1):
+        if 0 <= nb < len(order):
+            new.append(mid(vals[j], vals[order[nb]]))
+    base = {k: v for k, v in gp.points[j].items() if k != key}
+    pts = [{**base, key: v} for v in new]
+    merged = merge(gp, grid_profile(ctx, name, pts, skip)) if pts else gp
+    # parabola through the best point and its two neighbours on the parameter axis (twice)
+    for _ in range(2):
+        v = vertex(merged, key, base, ctx.null, w, ctx.neff, log_scale)
+        if v is None:
+            break
+        merged = merge(merged, grid_profile(ctx, name, [{**base, key: v}], skip))
+    return merged
+
+
+def pattern_search(
+    ctx: Context, name: str, gp: GridProfile, steps: Mapping[str, float],
+    log_scale: Mapping[str, bool], skip: Callable[[int, dict[str, float]], bool] | None = None,
+    halvings: int = 4,
+) -> GridProfile:
+    """Compass search from the best grid point over correlated parameters (all points kept)."""
+    w = np.ones(len(ctx.cases))
+    j, best, _dl = gp.best(ctx.null, w, ctx.neff)
+    cur = dict(gp.points[j])
+    st = dict(steps)
+    for _ in range(halvings):
+        moved = True
+        while moved:
+            moved = False
+            for key in st:
+                for sgn in (1.0, -1.0):
+                    p = dict(cur)
+                    p[key] = (cur[key] * math.exp(sgn * st[key]) if log_scale[key]
+                              else cur[key] + sgn * st[key])
+                    ex = grid_profile(ctx, name, [p], skip)
+                    gp = merge(gp, ex)
+                    sc = ex.best(ctx.null, w, ctx.neff)[1]
+                    if sc < best - 1e-9 * abs(best):
+                        best, cur, moved = sc, p, True
+        st = {k: v / 2.0 for k, v in st.items()}
+    return gp
+
