@@ -285,12 +285,13 @@ def _log_member(src: Source) -> Recording:
     import h5py
 
     from rig.export import recording_of
-    from rig.log import TestView, _gname
+    from rig.log import TestView
+    from rig.log.h5view import group_name
 
     path = Path(src.path)
     try:
         with h5py.File(path, "r") as f:
-            view = TestView(f["tests"][_gname(str(src.member))], path)
+            view = TestView(f["tests"][group_name(str(src.member))], path)
             return _as_recording(f"{path}:{view.setpoint.test_id}", recording_of(view,
                                                                                    src.run_index))
     except (OSError, KeyError, ValueError) as err:
