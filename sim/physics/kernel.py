@@ -321,10 +321,92 @@ def _node_residual(
 
 
 @njit(cache=True)
+def _servo_residual(
+    P: Array, S: Array, model: int, h: float, xa0: float, va0: float, u: float, v: float
+) -> float:  # pragma: no cover - compiled
+    """Load-flow balance of the rigidly coupled actuator for end-of-substep velocity v."""
+    x = xa0 + 0.5 * (va0 + v) * h
+    a = (v - va0) / h
+    ffl, ffr, fg = _damper_total(P, S, model, x, v, a)
+    m = P[P_MASS] if P[P_INERTIA_ON] > 0.0 else 0.0
+    load = ffl + ffr + fg + m * a
+    sg = 1.0 if u >= 0.0 else -1.0
+    return v - u * math.sqrt(max(0.0, 1.0 - sg * load / P[P_FSTALL]))
+
+
+# the two implicit balances one root solver serves: which residual ``_residual`` evaluates
+R_NODE = 0  # backward-Euler node velocity of the compliant chain (``_node_residual``)
+R_SERVO = 1  # velocity of the rigidly coupled servo actuator (``_servo_residual``)
+
+
+@njit(cache=True)
+def _residual(
+    kind: int, P: Array, S: Array, model: int, h: float, a: float, b: float, u: float, v: float
+) -> float:  # pragma: no cover - compiled
+    """The residual ``kind`` at velocity v (``a``, ``b``, ``u``: that residual's arguments)."""
+    if kind == R_NODE:
+        return _node_residual(P, S, model, h, a, v)
+    return _servo_residual(P, S, model, h, a, b, u, v)
+
+
+@njit(cache=True)
+def _secant(
+    kind: int, P: Array, S: Array, model: int, h: float, a: float, b: float, u: float,
+    v: float, g: float, v1: float, g1: float, n: int, tol: float,
+) -> tuple[float, float, float, float, bool]:  # pragma: no cover - compiled
+    """Up to ``n`` secant steps from (v, g), (v1, g1), abandoned once they stop converging.
+
+    Returns the last two iterates and their residuals, and whether ``|g1| <= tol``.
+    """
+    for _ in range(n):
+        if abs(g1) <= tol:
+            return v, g, v1, g1, True
+        if g1 == g or abs(g1) > 0.7 * abs(g):
+            return v, g, v1, g1, False
+        v2 = v1 - g1 * (v1 - v) / (g1 - g)
+        v, g = v1, g1
+        v1 = v2
+        g1 = _residual(kind, P, S, model, h, a, b, u, v1)
+    return v, g, v1, g1, False
+
+
+@njit(cache=True)
+def _bracketed_root(
+    kind: int, P: Array, S: Array, model: int, h: float, a: float, b: float, u: float,
+    lo: float, hi: float, v: float, tol: float, xtol: float, dv_scale: float, dv_base: float,
+    dv_v: float, maxit: int,
+) -> float:  # pragma: no cover - compiled
+    """The root of a residual increasing in v, bracketed by ``residual(lo) <= 0 <= residual(hi)``.
+
+    Safeguarded Newton from ``v`` (a finite-difference slope, step
+    ``dv_scale * (dv_base + dv_v * |v|)``); a step that leaves the bracket, or a slope that is
+    not positive, bisects instead. Stops at ``|residual| <= tol``, at a bracket narrower than
+    ``xtol * (1 + |v|)``, or after ``maxit`` steps.
+    """
+    for _ in range(maxit):
+        g = _residual(kind, P, S, model, h, a, b, u, v)
+        if abs(g) <= tol:
+            return v
+        if g > 0.0:
+            hi = v
+        else:
+            lo = v
+        if hi - lo <= xtol * (1.0 + abs(v)):
+            return v
+        dv = dv_scale * (dv_base + dv_v * abs(v))
+        slope = (_residual(kind, P, S, model, h, a, b, u, v + dv) - g) / dv
+        vn = v - g / slope if slope > 0.0 else 0.5 * (lo + hi)
+        if not (lo < vn < hi):
+            vn = 0.5 * (lo + hi)
+        v = vn
+    return v
+
+
+@njit(cache=True)
 def _solve_node(
     P: Array, S: Array, model: int, h: float, xa1: float
 ) -> float:  # pragma: no cover - compiled
-    """Backward-Euler node velocity: bracket, then safeguarded Newton (bisection fallback)."""
+    """Backward-Euler node velocity: secant steps, else bracket and :func:`_bracketed_root`."""
     v0 = S[S_VD]
     scale = 1.0 + abs(S[S_FCHAIN])
     # one Newton step from the extrapolated velocity, then secant steps
@@ -338,16 +420,11 @@ def _solve_node(
     if slope > 0.0:
         v1 = v - g / slope
         g1 = _node_residual(P, S, model, h, xa1, v1)
-        for _ in range(10):
-            if abs(g1) <= tol:
-                return v1
-            if g1 == g or abs(g1) > 0.7 * abs(g):
-                break
-            v2 = v1 - g1 * (v1 - v) / (g1 - g)
-            v, g = v1, g1
-            v1 = v2
-            g1 = _node_residual(P, S, model, h, xa1, v1)
-    # fallback: bracket around the last velocity, then safeguarded Newton
+        v, g, v1, g1, done = _secant(R_NODE, P, S, model, h, xa1, 0.0, 0.0, v, g, v1, g1, 10,
+                                     tol)
+        if done:
+            return v1
+    # fallback: bracket around the last velocity, walking away from it in doubling steps
     g0 = _node_residual(P, S, model, h, xa1, v0)
     if g0 == 0.0:
         return v0
@@ -378,24 +455,57 @@ def _solve_node(
         S[S_NODE_FAIL] += 1.0
         return v0
     v = lo - glo * (hi - lo) / (ghi - glo)  # regula falsi start
+    return _bracketed_root(R_NODE, P, S, model, h, xa1, 0.0, 0.0, lo, hi, v, tol, 1e-13,
+                           1e-7, 1.0, 1.0, 60)
+
+
+@njit(cache=True)
+def _solve_servo(
+    P: Array, S: Array, model: int, h: float, xa0: float, va0: float, u: float
+) -> float:  # pragma: no cover - compiled
+    """Actuator velocity from the valve opening ``u`` and the load it drives (implicit)."""
+    if u == 0.0:
+        return 0.0
+    # explicit guess from the last load, then bracket on the side of the valve opening
+    sg = 1.0 if u >= 0.0 else -1.0
+    v = u * math.sqrt(max(0.0, 1.0 - sg * S[S_FCHAIN] / P[P_FSTALL]))
+    tol = 1e-10 * (abs(u) + 1e-6)
+    # secant iterations from a fixed-point step (the residual's slope is 1 + the load-flow
+    # term); near stall the law's slope is unbounded and the bracketed solve takes over
+    g = _servo_residual(P, S, model, h, xa0, va0, u, v)
+    if abs(g) <= tol:
+        return v
+    v1 = v - g
+    g1 = _servo_residual(P, S, model, h, xa0, va0, u, v1)
+    v, g, v1, g1, done = _secant(R_SERVO, P, S, model, h, xa0, va0, u, v, g, v1, g1, 8, tol)
+    if done:
+        return v1
+    if abs(g1) < abs(g):
+        v, g = v1, g1
+    if abs(g) <= tol:
+        return v
+    # bracket [0, 4u] (on the side of u), widened until the residual changes sign
+    lo = 0.0 if u > 0.0 else u * 4.0
+    hi = u * 4.0 if u > 0.0 else 0.0
+    glo = _servo_residual(P, S, model, h, xa0, va0, u, lo)
+    ghi = _servo_residual(P, S, model, h, xa0, va0, u, hi)
     for _ in range(60):
-        g = _node_residual(P, S, model, h, xa1, v)
-        if abs(g) <= 1e-10 * scale:
-            return v
-        if g > 0.0:
-            hi = v
-        else:
-            lo = v
-        if hi - lo <= 1e-13 * (1.0 + abs(v)):
-            return v
-        dv = 1e-7 * (1.0 + abs(v))
-        g2 = _node_residual(P, S, model, h, xa1, v + dv)
-        slope = (g2 - g) / dv
-        vn = v - g / slope if slope > 0.0 else 0.5 * (lo + hi)
-        if not (lo < vn < hi):
-            vn = 0.5 * (lo + hi)
-        v = vn
-    return v
+        if ghi >= 0.0:
+            break
+        hi = hi + (hi - lo)
+        ghi = _servo_residual(P, S, model, h, xa0, va0, u, hi)
+    for _ in range(60):
+        if glo <= 0.0:
+            break
+        lo = lo - (hi - lo)
+        glo = _servo_residual(P, S, model, h, xa0, va0, u, lo)
+    if glo > 0.0 or ghi < 0.0:
+        S[S_NODE_FAIL] += 1.0
+        return v
+    if not (lo < v < hi):
+        v = 0.5 * (lo + hi)
+    return _bracketed_root(R_SERVO, P, S, model, h, xa0, va0, u, lo, hi, v, tol, 1e-14,
+                           1e-8, abs(u) + 1e-6, 0.0, 80)
 
 
 @njit(cache=True)
@@ -441,90 +551,6 @@ def _update_params(P: Array, LAW: Array, S: Array) -> None:  # pragma: no cover 
         elif cls == TH_YIELD:
             val *= fy
         S[S_PAR0 + k] = val
-
-
-@njit(cache=True)
-def _servo_residual(
-    P: Array, S: Array, model: int, h: float, xa0: float, va0: float, u: float, v: float
-) -> float:  # pragma: no cover - compiled
-    """Load-flow balance of the rigidly coupled actuator for end-of-substep velocity v."""
-    x = xa0 + 0.5 * (va0 + v) * h
-    a = (v - va0) / h
-    ffl, ffr, fg = _damper_total(P, S, model, x, v, a)
-    m = P[P_MASS] if P[P_INERTIA_ON] > 0.0 else 0.0
-    load = ffl + ffr + fg + m * a
-    sg = 1.0 if u >= 0.0 else -1.0
-    return v - u * math.sqrt(max(0.0, 1.0 - sg * load / P[P_FSTALL]))
-
-
-@njit(cache=True)
-def _solve_servo(
-    P: Array, S: Array, model: int, h: float, xa0: float, va0: float, u: float
-) -> float:  # pragma: no cover - compiled
-    """Actuator velocity from the valve opening ``u`` and the load it drives (implicit)."""
-    if u == 0.0:
-        return 0.0
-    # explicit guess from the last load, then bracket on the side of the valve opening
-    sg = 1.0 if u >= 0.0 else -1.0
-    v = u * math.sqrt(max(0.0, 1.0 - sg * S[S_FCHAIN] / P[P_FSTALL]))
-    tol = 1e-10 * (abs(u) + 1e-6)
-    # secant iterations from a fixed-point step (the residual's slope is 1 + the load-flow
-    # term); near stall the law's slope is unbounded and the bracketed solve takes over
-    g = _servo_residual(P, S, model, h, xa0, va0, u, v)
-    if abs(g) <= tol:
-        return v
-    v1 = v - g
-    g1 = _servo_residual(P, S, model, h, xa0, va0, u, v1)
-    for _ in range(8):
-        if abs(g1) <= tol:
-            return v1
-        if g1 == g or abs(g1) > 0.7 * abs(g):
-            break
-        v2 = v1 - g1 * (v1 - v) / (g1 - g)
-        v, g = v1, g1
-        v1 = v2
-        g1 = _servo_residual(P, S, model, h, xa0, va0, u, v1)
-    if abs(g1) < abs(g):
-        v, g = v1, g1
-    if abs(g) <= tol:
-        return v
-    lo = 0.0 if u > 0.0 else u * 4.0
-    hi = u * 4.0 if u > 0.0 else 0.0
-    glo = _servo_residual(P, S, model, h, xa0, va0, u, lo)
-    ghi = _servo_residual(P, S, model, h, xa0, va0, u, hi)
-    for _ in range(60):
-        if ghi >= 0.0:
-            break
-        hi = hi + (hi - lo)
-        ghi = _servo_residual(P, S, model, h, xa0, va0, u, hi)
-    for _ in range(60):
-        if glo <= 0.0:
-            break
-        lo = lo - (hi - lo)
-        glo = _servo_residual(P, S, model, h, xa0, va0, u, lo)
-    if glo > 0.0 or ghi < 0.0:
-        S[S_NODE_FAIL] += 1.0
-        return v
-    if not (lo < v < hi):
-        v = 0.5 * (lo + hi)
-        g = _servo_residual(P, S, model, h, xa0, va0, u, v)
-    for _ in range(80):
-        if abs(g) <= tol:
-            return v
-        if g > 0.0:
-            hi = v
-        else:
-            lo = v
-        if hi - lo <= 1e-14 * (1.0 + abs(v)):
-            return v
-        dv = 1e-8 * (abs(u) + 1e-6)
-        slope = (_servo_residual(P, S, model, h, xa0, va0, u, v + dv) - g) / dv
-        vn = v - g / slope if slope > 0.0 else 0.5 * (lo + hi)
-        if not (lo < vn < hi):
-            vn = 0.5 * (lo + hi)
-        v = vn
-        g = _servo_residual(P, S, model, h, xa0, va0, u, v)
-    return v
 
 
 @njit(cache=True)
