@@ -90,14 +90,14 @@ def utfsm() -> None:
 
     from rig.analysis import timedomain as td
     from rig.analysis.pipeline import analyse_recording
-    from rig.cli.fit import _json_safe
-    from rig.cli.records import predict_records
+    from rig.analysis.records import predict_records
+    from rig.core.files import json_safe
     from rig.recording import read_recording
 
     sines = sorted(p for p in UTFSM.glob("maurel_*mm_*Hz_*A*.csv") if "chirp" not in p.name)
     t0 = time.perf_counter()
     tests = [analyse_recording(read_recording(f)) for f in sines]
-    doc = json.loads(json.dumps(_json_safe({"tests": [t.to_json() for t in tests]})))
+    doc = json.loads(json.dumps(json_safe({"tests": [t.to_json() for t in tests]})))
     print(f"\nUTFSM: {len(tests)} sine tests identified in {time.perf_counter() - t0:.0f} s")
     recs = [td.prepare_record(read_recording(f)) for f in sorted(UTFSM.glob("*_val.csv"))]
     preds, errors = predict_records(doc, recs, ("nvep", "hysteretic_biviscous", "bouc_wen"))

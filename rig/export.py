@@ -32,7 +32,7 @@ import io
 import math
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ import h5py
 import numpy as np
 
 from rig.core.errors import InputError, RecordingError, RigError
+from rig.core.files import replace_atomically
 from rig.log import TestView, open_log
 from rig.recording import Recording, read_recording, write_recording
 
@@ -111,16 +112,6 @@ def recording_of(view: TestView, run_index: int, span: str = "cycles") -> Export
     )
 
 
-def _replace_into(path: Path, write: Callable[[Path], object]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise InputError(f"{path}: cannot be written ({err.strerror or err})") from err
-
-
 def _same(a: Array, b: Array, rtol: float) -> bool:
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -181,7 +172,7 @@ def _write_mat(item: ExportedTest, path: Path) -> None:
     data["cycle_end"] = item.cycle_end
     data["units"] = {k: MAT_UNITS[k] for k in data if k in MAT_UNITS}
     data["description"] = MAT_DESCRIPTION
-    _replace_into(path, lambda tmp: savemat(tmp, data, oned_as="column", do_compression=False))
+    replace_atomically(path, lambda tmp: savemat(tmp, data, oned_as="column", do_compression=False))
     back = loadmat(path)
     _verify(path, item, {k: np.ravel(back[k]) for k in back if not k.startswith("__")}, 0.0)
 
@@ -196,7 +187,7 @@ def _write_index(items: list[ExportedTest], path: Path) -> None:
         w.writerow([it.run_index, it.test_id, it.path.name, repr(m["frequency_Hz"]),
                     repr(m["current_A"]), repr(m["amplitude_mm"]), repr(m["temperature_C"]),
                     it.n_cycles, it.n_samples])
-    _replace_into(path, lambda tmp: tmp.write_text(buf.getvalue(), encoding="utf-8"))
+    replace_atomically(path, lambda tmp: tmp.write_text(buf.getvalue(), encoding="utf-8"))
 
 
 def _write_hdf5(items: list[ExportedTest], path: Path, source: Path) -> None:
@@ -215,7 +206,7 @@ def _write_hdf5(items: list[ExportedTest], path: Path, source: Path) -> None:
                 g.create_dataset("cycle_start", data=it.cycle_start)
                 g.create_dataset("cycle_end", data=it.cycle_end)
 
-    _replace_into(path, write)
+    replace_atomically(path, write)
     back = {r.metadata["run_index"]: r for r in read_hdf5_recordings(path)}
     for it in items:
         r = back[it.run_index]
@@ -279,7 +270,7 @@ def export_log(
     if fmt not in FORMATS:
         raise InputError(f"--format: {fmt!r} is not one of {', '.join(FORMATS)}")
     log = Path(log)
-    from rig.files import check_output
+    from rig.core.files import check_output
 
     out = check_output(out_dir, "--out", folder=True)
     with open_log(log) as reader:

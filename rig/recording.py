@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from rig.core.errors import RecordingError
+from rig.core.files import replace_atomically
 
 Array = np.ndarray
 
@@ -344,7 +345,4 @@ def write_recording(
     if path.exists() and not overwrite:
         raise RecordingError(str(path), "already exists (refusing to overwrite)")
     text = format_recording(t, channels, metadata)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return replace_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

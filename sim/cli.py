@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+from types import ModuleType
 from typing import Any
 
+from sim import record, serve
+
 # Modules that add a ``rig sim`` subcommand with ``register(simsub)``; one line each.
-SIM_COMMANDS: tuple[str, ...] = (
-    "sim.record",
-    "sim.serve",
-)
+SIM_COMMANDS: tuple[ModuleType, ...] = (record, serve)
 
 
 def register(sub: Any) -> None:
@@ -23,5 +22,5 @@ def register(sub: Any) -> None:
         "your own client. 'rig run' without --rig starts the same devices by itself.",
     )
     simsub = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND", required=True)
-    for name in SIM_COMMANDS:
-        importlib.import_module(name).register(simsub)
+    for module in SIM_COMMANDS:
+        module.register(simsub)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from rig.core.errors import ConfigError, RecordingError
+from rig.core.files import replace_atomically
 from rig.recording import write_recording
 from sequences.campaign import Campaign, TestSpec, load_campaign
 from sim.config import SimConfig, load_sim_config
@@ -201,10 +202,7 @@ def record_campaign(
         channels = {"x_mm": rt.x_m * 1e3, "F_N": rt.F_N, "I_A": rt.I_A}
         if rt.T_C is not None:
             channels["T_C"] = rt.T_C
-        try:
-            write_recording(path, rt.t, channels, rt.metadata, overwrite=overwrite)
-        except OSError as err:
-            raise RecordingError(str(path), f"cannot be written ({err})") from err
+        write_recording(path, rt.t, channels, rt.metadata, overwrite=overwrite)
 
     # one writer thread formats test k while the compiled loop (which releases the GIL)
     # simulates test k + 1; at most one file is in flight, and its error surfaces here
@@ -221,9 +219,8 @@ def record_campaign(
                 progress(rt)
         if pending is not None:
             pending.result()
-    tmp = index.with_name(index.name + ".tmp")
-    tmp.write_text("\n".join(rows) + "\n", encoding="utf-8")
-    tmp.replace(index)
+    text = "\n".join(rows) + "\n"
+    replace_atomically(index, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return targets
 
 
@@ -291,9 +288,3 @@ def register(simsub: Any) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=_main)
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``rig sim record`` with these arguments (for tests and scripts)."""
-    from rig.cli import main as rig_main
-
-    return rig_main(["sim", "record", *(argv or [])])

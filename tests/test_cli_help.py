@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 import rig
+import sim.cli
 from rig.cli import COMMANDS, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,7 +51,7 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
 def test_commands_are_listed_in_the_order_of_use() -> None:
     assert list(_subparsers(build_parser())) == ["run", "export", "fit", "predict", "report",
                                                   "diagnose", "sim"]
-    assert COMMANDS[-1] == "sim.cli"  # still loaded through importlib from the sim package
+    assert COMMANDS[-1] is sim.cli  # registered by a plain import, seen by lint-imports
     text = build_parser().format_help()
     where = [text.index(f"\n    {c} ") for c in ("run", "export", "fit", "predict", "report",
                                                    "diagnose", "sim")]

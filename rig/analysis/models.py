@@ -210,34 +210,56 @@ def bouc_wen(
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """A model: its name, parameter names with SI units, and the pure force function."""
+    """A model: its name, parameter names with SI units, the pure force function, and how it shows.
+
+    ``short`` names it in a report's tables and legends, ``abbrev`` in the narrow table of
+    ``rig fit``; ``color`` is its colour in every figure; ``labels`` names its parameters on
+    figure axes (mathtext; a parameter without one shows its own name).
+    """
 
     name: str
     title: str
     params: tuple[str, ...]
     units: Mapping[str, str]
     force: Callable[[Motion, Mapping[str, float]], Array] = field(repr=False)
+    short: str = ""
+    abbrev: str = ""
+    color: str = "tab:gray"
+    labels: Mapping[str, str] = field(default_factory=dict)
 
 
 MODELS: dict[str, ModelSpec] = {
     "bingham": ModelSpec(
         "bingham", "Bingham plastic (eq 10)", ("Fy", "Cpo"),
         {"Fy": "N", "Cpo": "N s/m"}, bingham,
+        short="Bingham", abbrev="Bingham", color="tab:blue",
+        labels={"Fy": "yield force $F_y$", "Cpo": "postyield damping $C_{po}$"},
     ),
     "biviscous": ModelSpec(
         "biviscous", "nonlinear biviscous (eqs 11-12)", ("Fy", "Cpo", "Cpr"),
         {"Fy": "N", "Cpo": "N s/m", "Cpr": "N s/m"}, biviscous,
+        short="biviscous", abbrev="biviscous", color="tab:orange",
+        labels={"Fy": "yield force $F_y$", "Cpo": "postyield damping $C_{po}$",
+                "Cpr": "preyield damping $C_{pr}$"},
     ),
     "hysteretic_biviscous": ModelSpec(
         "hysteretic_biviscous", "nonlinear hysteretic biviscous (eqs 13-14)",
         ("Fy", "Cpo", "Cpr", "v0"),
         {"Fy": "N", "Cpo": "N s/m", "Cpr": "N s/m", "v0": "m/s"}, hysteretic_biviscous,
+        short="hyst. biviscous", abbrev="hyst.biv.", color="tab:green",
+        labels={"Fy": "yield force $F_y$", "Cpo": "postyield damping $C_{po}$",
+                "Cpr": "preyield damping $C_{pr}$", "v0": "zero-force velocity $v_0$"},
     ),
     "nvep": ModelSpec(
         "nvep", "nonlinear viscoelastic-plastic (eqs 15-23)",
         ("Kve", "Cve", "Cvi", "Fc", "vy", "eps_y", "eps_c"),
         {"Kve": "N/m", "Cve": "N s/m", "Cvi": "N s/m", "Fc": "N", "vy": "m/s",
          "eps_y": "m/s", "eps_c": "m/s"}, nvep,
+        short="NVEP", abbrev="NVEP", color="tab:red",
+        labels={"Kve": "preyield stiffness $K_{ve}$", "Cve": "preyield damping $C_{ve}$",
+                "Cvi": "postyield damping $C_{vi}$", "Fc": "yield force $F_c$",
+                "vy": "yield velocity $v_y$", "eps_y": r"yield smoothing $\epsilon_y$",
+                "eps_c": r"Coulomb smoothing $\epsilon_c$"},
     ),
     "bouc_wen": ModelSpec(
         "bouc_wen", "modified Bouc-Wen (Spencer et al. 1997)",
@@ -245,6 +267,7 @@ MODELS: dict[str, ModelSpec] = {
         {"alpha": "N/m", "beta": "1/m^2", "gamma": "1/m^2", "A": "1", "n": "1",
          "c0": "N s/m", "c1": "N s/m", "k0": "N/m", "k1": "N/m", "x0": "m"},
         lambda m, p: bouc_wen(m, p),
+        short="Bouc-Wen", abbrev="Bouc-Wen", color="tab:purple",
     ),
 }
 

@@ -177,10 +177,3 @@ def analyse_recording(
 ) -> TestAnalysis:
     """Prepare and fit one recording."""
     return fit_test(prepare_test(rec), models, offset)
-
-
-def nan_to_none(x: float | None) -> float | None:
-    """JSON has no NaN: map it to null."""
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return None
-    return x

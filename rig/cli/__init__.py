@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
-import importlib
 import os
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
+import sim.cli
 from rig import __version__
+from rig.cli import diagnose, export, fit, predict, report, run
 from rig.core.errors import RigError
 
 _PATH_ERRNOS = frozenset({errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno.EACCES,
@@ -24,16 +26,8 @@ _PATH_ERRNOS = frozenset({errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno
 
 # Modules that register a subcommand, in the order a user meets them (``rig --help`` lists them
 # so): run a campaign, export its log, fit, predict, report, diagnose; the simulated rig last.
-# Add one line per new command.
-COMMANDS: tuple[str, ...] = (
-    "rig.cli.run",
-    "rig.cli.export",
-    "rig.cli.fit",
-    "rig.cli.predict",
-    "rig.cli.report",
-    "rig.cli.diagnose",
-    "sim.cli",
-)
+# Add one entry per new command (plain imports, so the layers contract sees them).
+COMMANDS: tuple[ModuleType, ...] = (run, export, fit, predict, report, diagnose, sim.cli)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,8 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"rig {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS:
-        importlib.import_module(name).register(sub)
+    for module in COMMANDS:
+        module.register(sub)
     return parser
 
 

@@ -62,7 +62,7 @@ def register(sub: Any) -> None:
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    from rig.files import check_output, check_outputs
+    from rig.core.files import check_output, check_outputs
 
     check_outputs([("--json", args.json), ("--write-sim", args.write_sim)], force=args.force)
     if args.report:

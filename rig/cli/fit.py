@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rig.core.errors import InputError, RecordingError
-from rig.files import check_outputs, write_text_atomic
+from rig.core.files import check_outputs, json_safe, write_text_atomic
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -86,16 +86,6 @@ def parse_models(text: str) -> tuple[str, ...]:
     return names
 
 
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
 @dataclass(frozen=True)
 class FitTask:
     """One test to fit: where to read it (or its arrays, when the worker cannot read the path)."""
@@ -143,7 +133,7 @@ def fit_task(task: FitTask) -> FitOutcome:
     except RecordingError as err:  # ... and, holding one recording, a sinusoidal test
         problem = err.problem
         if task.records:  # or a non-periodic record with motion: fitted in the time domain
-            from rig.cli.records import condition, fit_record_entry
+            from rig.analysis.records import condition, fit_record_entry
 
             try:
                 entry = fit_record_entry(condition(rec), task.models, task.offset)
@@ -172,7 +162,7 @@ class FitRun:
 
 def test_line(test: Any) -> str:
     """The ``--jsonl`` line of a fitted test (the ``--json`` entry on one line)."""
-    return json.dumps(_json_safe(test.to_json()))
+    return json.dumps(json_safe(test.to_json()))
 
 
 def fit_sources(
@@ -265,7 +255,7 @@ def _fit_all(ex: Executor[Any, Any], paths: list[str], models: tuple[str, ...], 
             line = json.dumps({"source": label, "skipped": res.skipped})
         elif res.record is not None:
             out.done += 1
-            line = json.dumps(_json_safe({"source": label, "record": res.record}))
+            line = json.dumps(json_safe({"source": label, "record": res.record}))
             kept_records[res.index] = res.record
         else:
             out.done += 1
@@ -424,12 +414,12 @@ def run(args: argparse.Namespace) -> int:
         doc["validation_skipped"] = val_skipped
         skipped = skipped + val_skipped
         if val_records:
-            from rig.cli.records import predict_records, predictions_json
+            from rig.analysis.records import predict_records, predictions_json
 
             vpred = predict_records(doc, val_records, models, not args.no_offset)
             doc["validation_records"] = predictions_json(*vpred)
     if args.json:
-        write_text_atomic(args.json, json.dumps(_json_safe(doc), indent=1) + "\n", args.force)
+        write_text_atomic(args.json, json.dumps(json_safe(doc), indent=1) + "\n", args.force)
     if args.csv:
         write_text_atomic(args.csv, results_csv(tests), args.force)
     sine_models = tuple(m for m in models if m != "spencer")
@@ -445,7 +435,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.show_skipped and skipped:
         print_skipped(skipped)
     if args.summary and tests:
-        from rig.report_records import force_velocity_markdown, force_velocity_points
+        from rig.report.records import force_velocity_markdown, force_velocity_points
 
         print(summary_markdown(tests, sine_models))
         print("\nForce-velocity curve (peak velocity [m/s] : peak force [N], per current):\n")
@@ -494,9 +484,8 @@ def validation(
     (conditioned for time-domain prediction) when it is given; a file named explicitly must
     then condition. Without ``records``, those found in a folder are appended to ``skipped``.
     """
-    from rig.analysis.maps import ParameterMap, predict_test
     from rig.analysis.pipeline import prepare_test
-    from rig.core.errors import AnalysisError
+    from rig.analysis.validation import validation_study
     from rig.inputs import read_inputs
 
     val = []
@@ -508,7 +497,7 @@ def validation(
             val.append(prepare_test(rec))
         except RecordingError as err:
             if records is not None:
-                from rig.cli.records import condition
+                from rig.analysis.records import condition
 
                 try:
                     records.append(condition(rec))
@@ -521,27 +510,10 @@ def validation(
             if rec.source in inputs.explicit:
                 raise
             dropped.append({"source": rec.source, "reason": err.problem})
-    out: dict[str, Any] = {}
     if not val and not records:
         raise InputError("--validate: nothing could be analysed in " + ", ".join(paths))
-    for model in models:
-        if model in ("bouc_wen", "spencer"):
-            continue  # per-test Bouc-Wen parameters are not smooth enough to interpolate
-        try:
-            pmap = ParameterMap.from_tests(tests, model)
-        except AnalysisError as err:
-            out[model] = {"error": str(err)}
-            continue
-        preds = []
-        for t in val:
-            try:
-                preds.append(predict_test(pmap, t).to_json())
-            except AnalysisError as err:
-                preds.append({"source": t.source, "error": str(err)})
-        ok = [p["force_error"] for p in preds if "force_error" in p]
-        out[model] = {"tests": preds,
-                      "mean_force_error": sum(ok) / len(ok) if ok else None}
-    return out
+    interpolable = [m for m in models if m not in ("bouc_wen", "spencer")]
+    return validation_study(tests, val, interpolable).fit_json(models)
 
 
 def results_csv(tests: list[Any]) -> str:
@@ -579,8 +551,9 @@ def print_table(
     from rich.console import Console
     from rich.table import Table
 
-    short = {"bingham": "Bingham", "biviscous": "biviscous", "hysteretic_biviscous": "hyst.biv.",
-             "nvep": "NVEP", "bouc_wen": "Bouc-Wen"}
+    from rig.analysis.models import MODELS
+
+    short = {m: MODELS[m].abbrev for m in MODELS}
     table = Table(title="rig fit: force error (eq 27) per model", show_lines=False)
     for col in ("test", "f [Hz]", "I [A]", "X0 [mm]", "Ceq [N s/m]", "K' [N/m]", "K'' [N/m]"):
         table.add_column(col, justify="left" if col == "test" else "right")

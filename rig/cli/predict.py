@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from rig.core.errors import InputError
-from rig.files import write_text_atomic
+from rig.core.files import write_text_atomic
 
 
 def register(sub: Any) -> None:
@@ -35,14 +35,15 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``rig predict``."""
-    from rig.cli.fit import _json_safe, parse_models
-    from rig.cli.records import (
+    from rig.analysis.records import (
         load_records,
         predict_records,
         predictions_json,
-        print_predictions,
         read_model_file,
     )
+    from rig.cli.fit import parse_models
+    from rig.cli.records import print_predictions
+    from rig.core.files import json_safe
 
     models = parse_models(args.models)
     if args.json and Path(args.json).exists() and not args.force:
@@ -59,10 +60,10 @@ def run(args: argparse.Namespace) -> int:
     out = predictions_json(preds, errors)
     out["records"] = [r.to_json() for r in recs]
     if args.report:
-        from rig.report_records import write_prediction_report
+        from rig.report.records import write_prediction_report
 
         write_prediction_report(Path(args.report), recs, preds, args.model)
     if args.json:
-        write_text_atomic(args.json, json.dumps(_json_safe(out), indent=1) + "\n", args.force)
+        write_text_atomic(args.json, json.dumps(json_safe(out), indent=1) + "\n", args.force)
     print_predictions(preds, errors)
     return 0

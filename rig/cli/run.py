@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
         log_path = args.resume
     else:
         log_path = args.log if args.log is not None else default_log_path(campaign.name)
-        from rig.files import check_output
+        from rig.core.files import check_output
 
         check_output(log_path.parent, "--log", folder=True)
         longest = journal_path(log_path).name  # the journal's name is the longest one

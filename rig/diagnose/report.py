@@ -23,33 +23,13 @@ from typing import Any
 import numpy as np
 
 from rig.core.errors import InputError
+from rig.core.files import json_safe, write_text_atomic
 from rig.diagnose.run import Diagnosis
-from rig.files import write_text_atomic
 
 Array = np.ndarray
 
 
 HARMONIC_FLOOR_PCT = 0.01  # the harmonic figure's log axis starts here [% of the residual]
-
-
-def json_safe(obj: Any) -> Any:
-    """JSON has no NaN, inf or numpy scalars: map them."""
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
-        return obj
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return [json_safe(v) for v in obj.tolist()]
-    return str(obj)
 
 
 def write_text(path: str | Path, text: str, force: bool) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from rig.core.errors import ConfigError, InputError
+from rig.core.files import replace_atomically
 from rig.diagnose.cases import Case
 
 Array = np.ndarray
@@ -251,13 +252,9 @@ def write_sim_config(path: str | Path, text: str, force: bool = False) -> None:
     p = Path(path)
     if p.exists() and not force:
         raise InputError(f"{path}: already exists (use --force to overwrite)")
-    tmp = p.with_name(p.name + ".tmp")
-    try:
+
+    def write(tmp: Path) -> None:
         tmp.write_text(text, encoding="utf-8")
         load_sim_config(tmp)
-        tmp.replace(p)
-    except OSError as err:
-        raise InputError(f"{path}: cannot be written ({err.strerror})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+
+    replace_atomically(p, write)

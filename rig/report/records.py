@@ -8,23 +8,25 @@
   peak of |F| over the steady cycles against 2 pi f X0);
 * :func:`write_prediction_report`: the figures and a ``predict.md`` for ``rig predict --report``.
 
-Drawn with matplotlib's object API on the Agg canvas, like :mod:`rig.report`.
+Drawn with matplotlib's object API on the Agg canvas, like :mod:`rig.report.figures`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
 from rig.analysis.timedomain import RecordPrediction, TimeRecord
-from rig.core.errors import InputError
+from rig.core.files import replace_atomically
+
+if TYPE_CHECKING:
+    from rig.report.sections import Page, ReportInput
 
 Array = np.ndarray
 
@@ -115,13 +117,7 @@ def figure_force_velocity(points: Sequence[dict[str, float | None]]) -> Figure:
 
 def save_figure(fig: Figure, path: Path) -> None:
     """Write a PNG atomically."""
-    tmp = path.with_name(path.stem + ".tmp.png")
-    try:
-        fig.savefig(tmp, format="png", dpi=110)
-        os.replace(tmp, path)
-    except OSError as err:
-        tmp.unlink(missing_ok=True)
-        raise InputError(f"{path}: cannot be written ({err.strerror or err})") from None
+    replace_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
 
 
 def write_prediction_report(out: Path, recs: Sequence[TimeRecord],
@@ -144,9 +140,7 @@ def write_prediction_report(out: Path, recs: Sequence[TimeRecord],
                          f"| {p.correlation:.3f} | {p.origin} |")
         lines += ["", f"![{Path(rec.source).name}]({name})", ""]
     text = "\n".join(lines) + "\n"
-    tmp = out / "predict.md.tmp"
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, out / "predict.md")
+    replace_atomically(out / "predict.md", lambda tmp: tmp.write_text(text, encoding="utf-8"))
     files.append("predict.md")
     return files
 
@@ -157,24 +151,24 @@ def write_prediction_report(out: Path, recs: Sequence[TimeRecord],
 # this module reaching into the report's internals beyond them.
 
 
-def add_force_velocity(ctx: Any) -> None:
+def add_force_velocity(r: ReportInput, page: Page) -> None:
     """The F-v figure (peak force vs peak velocity per current) from the sine tests."""
-    pts = force_velocity_points(ctx.tests)
+    pts = force_velocity_points(r.tests)
     if len(pts) < 2:
-        ctx.doc.missing("force-velocity curve", "fewer than 2 sinusoidal tests")
+        page.doc.missing("force-velocity curve", "fewer than 2 sinusoidal tests")
         return
-    ctx._save(figure_force_velocity(pts), "fig02fv_force_velocity.png",
+    page.save(figure_force_velocity(pts), "fig02fv_force_velocity.png",
               "Force-velocity curve: peak force (half the peak-to-peak force over the steady "
               "cycles) against peak velocity (2 pi f X0), one line per current.")
 
 
-def add_record_predictions(ctx: Any) -> None:
+def add_record_predictions(r: ReportInput, page: Page) -> None:
     """Non-periodic validation records predicted from the sine tests (measured vs predicted)."""
-    from rig.cli.records import load_record, predict_records, predictions_json
+    from rig.analysis.records import load_record, predict_records, predictions_json
     from rig.core.errors import RecordingError
 
-    ctx.records_json = None
-    st = ctx.study
+    page.records_json = None
+    st = r.study
     if st is None:
         return
     recs = []
@@ -184,18 +178,18 @@ def add_record_predictions(ctx: Any) -> None:
         try:
             recs.append(load_record(src))
         except RecordingError as err:
-            ctx.doc.para(f"Validation file `{Path(src).name}` is neither a sinusoidal test nor a "
+            page.doc.para(f"Validation file `{Path(src).name}` is neither a sinusoidal test nor a "
                          f"record that can be predicted: {err.problem}.")
     if not recs:
         return
     import json
 
-    from rig.cli.fit import _json_safe
+    from rig.core.files import json_safe
 
-    doc = json.loads(json.dumps(_json_safe({"tests": [t.to_json() for t in ctx.tests]})))
-    preds, errors = predict_records(doc, recs, ctx.models, ctx.offset)
-    ctx.records_json = predictions_json(preds, errors)
-    ctx.doc.para(f"{len(recs)} validation record(s) are not periodic (random, chirp or "
+    doc = json.loads(json.dumps(json_safe({"tests": [t.to_json() for t in r.tests]})))
+    preds, errors = predict_records(doc, recs, r.models, r.offset)
+    page.records_json = predictions_json(preds, errors)
+    page.doc.para(f"{len(recs)} validation record(s) are not periodic (random, chirp or "
                  "earthquake motion): they are predicted in the time domain from the sine "
                  "tests, the paper's models from their parameter maps at the record's current "
                  "and dominant frequency, Bouc-Wen from the sine tests at the nearest frequency "
@@ -204,15 +198,15 @@ def add_record_predictions(ctx: Any) -> None:
     rows = [(Path(p.source).name, p.model, f"{100 * p.force_error:.1f} %",
              f"{p.correlation:.3f}", p.origin) for p in preds]
     if rows:
-        ctx.doc.table(("record", "model", "force error", "correlation", "parameters from"),
+        page.doc.table(("record", "model", "force error", "correlation", "parameters from"),
                       rows, "Predicted non-periodic validation records")
     for k, rec in enumerate(recs):
         mine = [p for p in preds if p.source == rec.source]
         if not mine:
-            ctx.doc.missing(f"prediction of {Path(rec.source).name}",
+            page.doc.missing(f"prediction of {Path(rec.source).name}",
                             "; ".join(e["error"] for e in errors
                                       if e["source"] == rec.source)[:300] or "no model applies")
             continue
-        ctx._save(figure_record_prediction(rec, mine), f"fig19r_{k + 1:02d}_record.png",
+        page.save(figure_record_prediction(rec, mine), f"fig19r_{k + 1:02d}_record.png",
                   f"{Path(rec.source).name}: measured force (grey) and predicted from the sine "
                   "tests, over the record (above) and a 2 s zoom around the peak force (below).")

@@ -2,17 +2,22 @@
 
 Every command that writes checks *all* its outputs with :func:`check_outputs` before it writes
 any (so a bad second output never leaves the first one behind), then writes each through a
-temporary file in the same folder and a rename (:func:`write_text_atomic`), so an output is
-either whole or absent.
+temporary file in the same folder and a rename (:func:`replace_atomically`, the one atomic
+writer of the tree; :func:`write_text_atomic` for text), so an output is either whole or absent.
+:func:`json_safe` maps what JSON cannot hold (NaN, inf, numpy scalars and arrays).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from rig.core.errors import InputError
 
@@ -85,6 +90,32 @@ def check_outputs(outputs: Sequence[tuple[str, str | os.PathLike[str] | None]], 
         seen[key] = what
 
 
+def replace_atomically(path: str | os.PathLike[str], write: Callable[[Path], object]) -> Path:
+    """Write ``path`` whole or not at all: ``write(tmp)`` fills a temporary file beside it.
+
+    The temporary file (same folder, so the rename is atomic) replaces ``path`` only once
+    ``write`` returned; whatever happens, it never survives. An OSError becomes an
+    :class:`InputError` naming ``path``; any other exception of ``write`` propagates.
+    Existence checks are the caller's (:func:`check_output`).
+    """
+    p = Path(path)
+    tmp_name = ""
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=".rig-", suffix=".tmp", dir=p.parent)
+        os.fchmod(fd, 0o644)
+        os.close(fd)
+        write(Path(tmp_name))
+        os.replace(tmp_name, p)
+        tmp_name = ""
+    except OSError as err:
+        raise InputError(f"{p}: cannot be written ({err.strerror or err})") from None
+    finally:
+        if tmp_name:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+    return p
+
+
 def write_text_atomic(path: str | os.PathLike[str], text: str, force: bool = False) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename (never half-written).
 
@@ -92,21 +123,27 @@ def write_text_atomic(path: str | os.PathLike[str], text: str, force: bool = Fal
     (:class:`InputError`) and leave no temporary file behind.
     """
     p = check_output(path, "output", force=force)
-    fd, tmp_name = -1, ""
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=".rig-", suffix=".tmp", dir=p.parent)
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fd = -1
-            fh.write(text)
-        os.replace(tmp_name, p)
-        tmp_name = ""
-    except OSError as err:
-        raise InputError(f"{p}: cannot be written ({err.strerror or err})") from None
-    finally:
-        if fd >= 0:
-            os.close(fd)
-        if tmp_name:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp_name)
-    return p
+    return replace_atomically(p, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def json_safe(obj: Any) -> Any:
+    """A document JSON can hold: NaN and inf become null, numpy scalars and arrays plain values.
+
+    Mapping keys become strings, tuples lists, anything else its ``str``.
+    """
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [json_safe(v) for v in obj.tolist()]
+    return str(obj)
