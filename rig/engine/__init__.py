@@ -66,7 +66,8 @@ fits are not all back within ``fit_timeout_s`` ends incomplete (kind ``fit_timeo
 The package, one room per concern:
 
 =====================  ========================================================================
-``runner``             :class:`Engine`: the step table, abort/retry, safe state, publishing
+``runner``             :class:`Engine`: the run loop, abort/retry, safe state, publishing
+``steps``              one handler per step type, and the table from step type to handler
 ``acquisition``        :class:`Pacer` and the DAQ stream read block by block
 ``interlocks``         the per-block limits and the periodic device checks
 ``settling``           when the response is steady
@@ -97,8 +98,9 @@ from rig.engine.fitters import (
     _fit_job,
 )
 from rig.engine.options import Decision, EngineOptions, Operator, Outcome, blas_threads
-from rig.engine.runner import STEP_HANDLERS, Engine
+from rig.engine.runner import Engine
 from rig.engine.signals import TERMINATING_SIGNALS, signal_reason
+from rig.engine.steps import STEP_HANDLERS
 from rig.engine.summary import RunSummary
 
 __all__ = [

@@ -1,13 +1,15 @@
-"""The runner: :class:`Engine` carries out a plan, step by step, through a table of handlers.
+"""The runner: :class:`Engine` carries out a plan step by step, and stops it safely.
 
-Each step type of :mod:`sequences.sequencer` has one handler, an :class:`Engine` method taking
-the step, listed in :data:`STEP_HANDLERS` (a new step type is one method and one entry there).
-Around the steps the runner keeps the abort/retry policy: a trip, a device fault, a failed log
-or Ctrl-C (any of them a :class:`~rig.engine.stops.Stop`) puts every device in its safe state,
-logs the event and ends the test incomplete; then the operator (``on_trip="pause"``) may retry
-or skip it. Acquisition is :mod:`rig.engine.acquisition`, the interlocks
-:mod:`rig.engine.interlocks`, settling :mod:`rig.engine.settling`, the fitters
-:mod:`rig.engine.fitters`.
+Each step type of :mod:`sequences.sequencer` has one handler in
+:data:`rig.engine.steps.STEP_HANDLERS`. Around the steps the runner keeps the abort/retry
+policy: a trip, a device fault, a failed log or Ctrl-C (each one a
+:class:`~rig.engine.stops.Stop`) puts every device in its safe state, logs the event and ends
+the test incomplete; then the operator (``on_trip="pause"``) may retry or skip it. Between
+steps and inside them the engine reads the DAQ block by block (:meth:`Engine._pump`): every
+block is published, checked by the interlocks (:mod:`rig.engine.interlocks`), cut into cycles;
+recorded cycles go to the fitter (:mod:`rig.engine.fitters`), whose results are published after
+their cycle. The engine's state is its own: the stream (:mod:`rig.engine.acquisition`), the
+checks, the settling (:mod:`rig.engine.settling`), the test and motion in progress.
 """
 
 from __future__ import annotations
@@ -31,27 +33,21 @@ from rig.engine.interlocks import BlockChecks, DeviceChecks
 from rig.engine.options import Decision, EngineOptions, Operator, blas_threads
 from rig.engine.settling import Settler
 from rig.engine.signals import SignalGuard
-from rig.engine.stops import Stop, as_stop
+from rig.engine.steps import STEP_HANDLERS
+from rig.engine.stops import Stop, as_stop, reach_safe_state
 from rig.engine.summary import RunSummary
-from rig.errors import DeviceError, InterlockTrip, RigError
+from rig.errors import DeviceError, RigError
 from rig.records import CycleRecord, EventRecord, SampleBlock
 from rig.sinks import Sink
 from sequences.campaign import TestSpec
 from sequences.sequencer import (
     BeginTest,
     EndTest,
-    Finish,
     Initialize,
-    Pause,
-    Record,
-    SetCurrent,
-    Settle,
-    StartMotion,
     Step,
-    StopMotion,
 )
 
-__all__ = ["STEP_HANDLERS", "Engine"]
+__all__ = ["Engine"]
 
 Array = np.ndarray
 _Phase = Literal["idle", "settle", "record"]
@@ -294,31 +290,12 @@ class Engine:
         self._stream.streaming = False
         self._devices.enabled = False
         self._signals.in_safe_state = True
-        errors: list[str] = []
         try:
-            failed: list[Actuator | CoilSupply | Daq] = []
-            for dev in (self.actuator, self.supply, self.daq):
-                if not self._try_safe(dev, None):
-                    failed.append(dev)
-            for dev in failed:  # once more: a link that dropped may be back
-                self._try_safe(dev, errors)
+            errors = reach_safe_state((self.actuator, self.supply, self.daq))
         finally:
             self._signals.in_safe_state = False
         self._signals.take_pending()
         return not errors, errors
-
-    @staticmethod
-    def _try_safe(dev: Actuator | CoilSupply | Daq, errors: list[str] | None) -> bool:
-        try:
-            dev.safe_state()
-            return True
-        except DeviceError as err:
-            if errors is not None:
-                errors.append(str(err))
-        except Exception as err:  # a driver bug must not skip the other devices
-            if errors is not None:
-                errors.append(f"{getattr(dev, 'name', dev)}: {type(err).__name__}: {err}")
-        return False
 
     # ------------------------------------------------------------------ publishing
 
@@ -352,36 +329,6 @@ class Engine:
         handler(self, step)
 
 
-    def _initialize(self, step: Initialize) -> None:
-        ok, errors = self._safe_state_all()
-        if not ok:
-            raise Stop(EventKind.FAULT, "cannot reach a safe state before starting: "
-                       + "; ".join(errors), {"errors": errors}, fatal=True)
-        if self._fitter is not None and (why := self._fitter.dead()) is not None:
-            # the rig is safe: replace the dead worker before anything moves again
-            with contextlib.suppress(Exception):
-                self._fitter.close()
-            self._fitter = self._make_fitter()
-            self._emit_event(EventKind.FITTER_RESTART, f"{why}; a new fitter was started",
-                             {"reason": why}, test_id=None)
-        st = self.actuator.initialize()
-        if st.fault:
-            self._emit_event(EventKind.FAULT_RESET, f"clearing a latched drive fault "
-                             f"{st.fault_code} ({st.fault_text}) before starting; the drive is "
-                             "disabled", {"code": st.fault_code}, test_id=None)
-            self.actuator.reset_fault()
-            self.actuator.heartbeat()
-            self.actuator.check()
-        self.supply.initialize()
-        self.supply.set_output(True)
-        self._current_a = 0.0
-        self.daq.initialize()
-        self._stream.normal_rate = self._stream.rate = int(self.daq.sample_rate_hz)
-        self.actuator.enable()
-        self._devices.enabled = True
-        self._devices.restart()
-        self._start_stream()
-
     def _start_stream(self) -> None:
         self._stream.start()
         if self.pacer is not None:
@@ -392,13 +339,6 @@ class Engine:
             self.pacer.pump = None
         self._stream.stop()
 
-    def _begin(self, step: BeginTest) -> None:
-        self._spec = step.spec
-        self._blocks.begin_test()
-        self._recorded = 0
-        self._cycle_n = 0
-        self._publish("on_test_start", step.spec)
-
     def _set_current(self, current_a: float) -> None:
         self.limits.check_current(current_a)
         self._devices.in_supply = True
@@ -407,128 +347,6 @@ class Engine:
         finally:
             self._devices.in_supply = False
         self._current_a = current_a
-
-    def _set_current_step(self, step: SetCurrent) -> None:
-        self._set_current(step.current_a)
-
-    def _start_motion(self, step: StartMotion) -> None:
-        amplitude_m, frequency_hz = step.amplitude_m, step.frequency_hz
-        self.limits.check_sine(amplitude_m, frequency_hz)
-        mid = self._stream.midline()
-        self.actuator.set_sine(amplitude_m, frequency_hz)
-        self.actuator.start()
-        self._freq, self._amp = frequency_hz, amplitude_m
-        self._stream.period_s = 1.0 / frequency_hz
-        self._splitter = CycleSplitter(frequency_hz, float(self._stream.rate), midline_m=mid,
-                                       min_amplitude_m=0.5 * amplitude_m)
-        self._t_last_cycle = self._stream.t_daq
-
-    def _settle(self, step: Settle) -> None:
-        self._settler = settler = Settler(step.min_cycles, step.tolerance)
-        self._phase = "settle"
-        try:
-            while not settler.steady:
-                if settler.seen >= step.max_cycles:
-                    self._emit_event(
-                        EventKind.SETTLE_TIMEOUT,
-                        f"not steady within {100 * step.tolerance:g} % after "
-                        f"{settler.seen} cycles; recording anyway", {"cycles": settler.seen})
-                    break
-                self._pump()
-                self._check_motion_alive()
-        finally:
-            self._phase = "idle"
-        if settler.steady and step.min_cycles:
-            self._emit_event(EventKind.STEADY, f"steady after {settler.seen} cycles",
-                             {"cycles": settler.seen})
-
-    def _record(self, step: Record) -> None:
-        self._recorded = 0
-        self._phase = "record"
-        t_start = self._stream.t_daq
-        self._t_last_cycle = t_start
-        try:
-            if step.step_to_a is not None:
-                self._set_current(step.step_to_a)
-            if step.cycles is not None:
-                while self._recorded < step.cycles:
-                    self._pump()
-                    self._check_motion_alive()
-            else:
-                assert step.duration_s is not None
-                while self._stream.t_daq - t_start < step.duration_s:
-                    self._pump(self._stream.frames_for(t_start + step.duration_s
-                                                       - self._stream.t_daq))
-                    self._check_motion_alive()
-        finally:
-            self._phase = "idle"
-
-    def _check_motion_alive(self) -> None:
-        limit = self.options.record_timeout_cycles / self._freq + 0.5
-        gap = self._stream.t_daq - self._t_last_cycle
-        if gap > limit:
-            raise InterlockTrip(f"motion: no whole {self._freq:g} Hz cycle of at least half "
-                                f"the amplitude for {gap:.2f} s", {"limit": "motion"})
-
-    def _stop_motion(self, step: StopMotion) -> None:
-        self.actuator.stop()
-        self._splitter = None
-        period = 1.0 / self._freq
-        t_stop = self._stream.t_daq
-        deadline = t_stop + self.options.stop_timeout_cycles * period + 0.5
-        while True:
-            self._pump()
-            if self._stream.t_daq - t_stop >= period and self._stream.still(period, self._amp):
-                return
-            if self._stream.t_daq > deadline:
-                raise InterlockTrip(f"motion: the rod has not come to rest "
-                                    f"{self._stream.t_daq - t_stop:.2f} s after the stop "
-                                    "command", {"limit": "motion"})
-
-    def _end(self, step: EndTest) -> None:
-        test_id = step.test_id
-        assert self._fitter is not None
-        deadline = self._clock() + self.options.fit_timeout_s
-        while self._fitter.outstanding(test_id) > 0:
-            self._check_fitter()
-            if self._clock() > deadline:
-                missing = self._fitter.outstanding(test_id)
-                # a test is complete only with every cycle fitted: this one is re-run
-                raise Stop(EventKind.FIT_TIMEOUT, f"{missing} fits of {test_id} not ready "
-                           f"after {self.options.fit_timeout_s:g} s; the test ends incomplete",
-                           {"missing": missing})
-            self._pump(self._stream.frames_for(0.01))
-        self._publish_fits()
-        self._publish("on_test_end", test_id, True)
-        self.summary.completed.append(test_id)
-        self._spec = None
-
-    def _pause(self, step: Pause) -> None:
-        self._emit_event(EventKind.PAUSE, f"{step.reason} pause {step.seconds:g} s",
-                         {"seconds": step.seconds, "reason": step.reason})
-        stream = self._stream
-        restart = self.options.monitor_rate_hz != stream.rate
-        if restart:
-            self._stop_stream()
-            self.daq.configure(self.options.monitor_rate_hz)
-            stream.rate = self.options.monitor_rate_hz
-            self._start_stream()
-        t0 = stream.t_daq
-        while stream.t_daq - t0 < step.seconds:
-            self._pump(stream.frames_for(t0 + step.seconds - stream.t_daq))
-        if restart:
-            self._stop_stream()
-            self.daq.configure(stream.normal_rate)
-            stream.rate = stream.normal_rate
-            self._start_stream()
-
-    def _finish(self, step: Finish) -> None:
-        self._set_current(0.0)
-        self.supply.set_output(False)
-        self.actuator.stop()
-        self.actuator.disable()
-        self._devices.enabled = False
-        self._stop_stream()
 
     # ------------------------------------------------------------------ acquisition
 
@@ -631,19 +449,3 @@ class Engine:
         self._recorded += 1
         self._publish("on_cycle", rec)
         self.summary.cycles += 1
-
-
-#: The handler of each step type: an :class:`Engine` method taking the step. A new step type
-#: is one method and one entry here.
-STEP_HANDLERS: dict[type[Step], Callable[[Engine, Any], None]] = {
-    Initialize: Engine._initialize,
-    BeginTest: Engine._begin,
-    SetCurrent: Engine._set_current_step,
-    StartMotion: Engine._start_motion,
-    Settle: Engine._settle,
-    Record: Engine._record,
-    StopMotion: Engine._stop_motion,
-    EndTest: Engine._end,
-    Pause: Engine._pause,
-    Finish: Engine._finish,
-}

@@ -10,13 +10,15 @@ catches them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
+from drivers.protocols import Device
 from rig.core.events import EventKind
 from rig.engine.signals import signal_reason
 from rig.errors import DeviceError, DeviceFault, InterlockTrip
 
-__all__ = ["Stop", "as_stop"]
+__all__ = ["Stop", "as_stop", "reach_safe_state"]
 
 
 class Stop(Exception):
@@ -50,3 +52,29 @@ def as_stop(exc: BaseException, signum: int | None = None) -> Stop:
         return Stop(EventKind.FAULT, f"{exc.device}: {exc.problem}",
                     {"device": exc.device, "error": type(exc).__name__})
     return Stop(EventKind.FAULT, str(exc), {"error": type(exc).__name__}, fatal=True)
+
+
+def reach_safe_state(devices: Sequence[Device]) -> list[str]:
+    """Every device's ``safe_state()``, each one tried whatever the others do; the errors.
+
+    A device that fails is tried once more after the others (a link that dropped may be
+    back); only the second failure counts. An empty list: the safe state is confirmed.
+    """
+    errors: list[str] = []
+    failed = [dev for dev in devices if not _try_safe(dev, None)]
+    for dev in failed:
+        _try_safe(dev, errors)
+    return errors
+
+
+def _try_safe(dev: Device, errors: list[str] | None) -> bool:
+    try:
+        dev.safe_state()
+        return True
+    except DeviceError as err:
+        if errors is not None:
+            errors.append(str(err))
+    except Exception as err:  # a driver bug must not skip the other devices
+        if errors is not None:
+            errors.append(f"{getattr(dev, 'name', dev)}: {type(err).__name__}: {err}")
+    return False
