@@ -17,7 +17,8 @@ runs in milliseconds:
 A test scripts faults by event, never by time: :meth:`Scripted.fail` raises an error at the
 n-th call of a method (a drive fault at the 5th ``check``, a supply that times out on its 2nd
 ``set_current``, a safe state that cannot be confirmed); :meth:`FakeDaq.at_block` changes the
-n-th block read (a force spike, lost frames, an overrun) or raises instead of returning it.
+n-th block read (a force spike, lost frames, an overrun) or raises instead of returning it,
+:meth:`FakeDaq.at_frame` the block that holds a given frame.
 The clock advances only when the engine sleeps or waits for data, so heartbeats and periodic
 checks fall at the same blocks on every run.
 """
@@ -224,18 +225,23 @@ class FakeDaq(Scripted):
     bench: FakeBench = field(default_factory=FakeBench)
     name: str = "daq"
     rate_hz: int = 1000
-    block_s: float = 0.05
+    block_s: float = 0.1
     streaming: bool = False
     blocks_read: int = 0
     _frame: int = 0
     _t0: float = 0.0
     _edits: dict[int, Callable[[SampleBlock], SampleBlock] | BaseException] = field(
         default_factory=dict)
+    _frame_edits: dict[int, Callable[[SampleBlock], SampleBlock]] = field(default_factory=dict)
 
     def at_block(self, n: int,
                  edit: Callable[[SampleBlock], SampleBlock] | BaseException) -> None:
         """Pass the ``n``-th block read (from 1) through ``edit``, or raise it at that read."""
         self._edits[n] = edit
+
+    def at_frame(self, k: int, edit: Callable[[SampleBlock], SampleBlock]) -> None:
+        """Pass the block that holds frame ``k`` of the present stream through ``edit``."""
+        self._frame_edits[k] = edit
 
     @property
     def sample_rate_hz(self) -> int:
@@ -301,6 +307,8 @@ class FakeDaq(Scripted):
         F = self.bench.force(x, v, t_clock, i)
         block = SampleBlock(k / self.rate_hz, x, F, np.full(n, i),
                             np.full(n, self.bench.temperature_c), seq0=self._frame)
+        for f in [f for f in self._frame_edits if self._frame <= f < self._frame + n]:
+            block = self._frame_edits.pop(f)(block)
         self._frame += n
         return edit(block) if edit is not None else block
 

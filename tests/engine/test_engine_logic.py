@@ -144,7 +144,9 @@ def test_a_campaign_completes_every_test_with_its_cycles_fits_and_ceq() -> None:
     assert b.safe and b.rec.closed == 1 and b.fitter.closed
     # the coil current was ramped at the supply's slew rate while the DAQ was read
     assert max(float(np.max(blk.I_A)) for blk in b.rec.kinds("block")) == pytest.approx(1.0)
-    assert b.daq.count("read_block") > 200
+    # every frame the DAQ sent was published once, in order
+    t = np.concatenate([blk.t for blk in b.rec.kinds("block")])
+    assert len(t) == b.daq.stop() and np.allclose(np.diff(t), 1.0 / b.daq.rate_hz)
 
 
 def test_the_recorded_cycles_are_whole_periods_at_the_measured_frequency() -> None:
@@ -250,6 +252,16 @@ def test_a_block_beyond_a_limit_trips_and_leaves_the_rig_safe(edit: Any, limit: 
     assert b.daq.blocks_read == b.tripped_at  # no block read after the one that tripped
 
 
+def test_a_fault_scripted_at_a_frame_trips_on_the_block_that_holds_it() -> None:
+    b = Bench()
+    b.daq.at_frame(2500, lambda blk: replace(blk, lost_frames=11))
+    s = b.run(campaign(**ONE_TEST))
+    (trip,) = s.trips
+    assert trip.data["limit"] == "lost_frames" and trip.data["value"] == 11
+    last = b.rec.kinds("block")[-1]
+    assert last.seq0 <= 2500 < last.seq0 + len(last) and last.lost_frames == 11
+
+
 def test_the_trip_values_are_the_measured_ones() -> None:
     b = Bench()
     seen: list[float] = []
@@ -281,8 +293,7 @@ def test_the_drive_at_its_travel_limit_is_a_stroke_trip() -> None:
 
 def test_a_rod_that_stops_moving_is_a_motion_trip() -> None:
     b = Bench()
-    b.act.on("check", 20, lambda: setattr(b.bench, "moving", False))
-    s = b.run(campaign(**ONE_TEST))
+    s = b.run(campaign(**ONE_TEST), extra=(OnCycle(2, lambda: setattr(b.bench, "moving", False)),))
     (trip,) = s.trips
     assert trip.data == {"limit": "motion"} and "no whole 3 Hz cycle" in trip.message
     assert b.safe
