@@ -23,16 +23,31 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from pymodbus.exceptions import ConnectionException, ModbusException, ModbusIOException
 
 from drivers import cia402
 from drivers.protocols import ActuatorStatus, RegisterClient
-from drivers.registers import ReadSpan, decode, encode, read_spans, status_flags, words_to_counts
-from rig.config import ActuatorConfig, Limits, RegisterField
-from rig.errors import DeviceError, DeviceFault, DeviceTimeout, LinkError, ProtocolError
+from drivers.registers import (
+    ReadSpan,
+    decode,
+    encode,
+    read_spans,
+    status_flags,
+    table_blocks,
+    words_to_counts,
+)
+from rig.config import ActuatorConfig, Limits, ProgramConfig, RegisterField
+from rig.errors import (
+    DeviceError,
+    DeviceFault,
+    DeviceTimeout,
+    LimitError,
+    LinkError,
+    ProtocolError,
+)
 
 __all__ = ["EXCEPTION_NAMES", "ModbusActuator"]
 
@@ -126,6 +141,82 @@ class ModbusActuator:
     def stop(self) -> None:
         """Stop the motion (the drive ramps the amplitude down)."""
         self._write_raw("run", self._cfg.values.run_stop)
+
+    # ------------------------------------------------------------------ programs
+
+    @property
+    def program(self) -> ProgramConfig:
+        """How this drive plays a displacement program; :class:`ProtocolError` if it cannot."""
+        prog = self._cfg.program
+        if prog is None:
+            raise ProtocolError(self.name, "the rig config has no [actuator.program]: this "
+                                           "drive cannot play displacement programs")
+        return prog
+
+    def load_program(self, x_m: Sequence[float]) -> int:
+        """Upload a displacement history (points ``1 / program.rate_hz`` apart) to the table.
+
+        Everything is checked before the first request (the stroke against ``[limits]``, the
+        length against the table's capacity, every point against its int16 register):
+        :class:`LimitError` and nothing sent. Then: ``mode = mode_table``, the table in FC16
+        blocks, ``length``, ``period``. Returns the number of write requests sent.
+        """
+        prog = self.program
+        if prog.kind != "table" or prog.table is None:
+            raise ProtocolError(self.name, "program.kind is \"stream\": stream setpoints "
+                                           "with start_stream() and write_setpoint()")
+        assert prog.length is not None and prog.period is not None
+        self._check_stroke(x_m)
+        blocks = table_blocks(prog.table, x_m, name=f"{self.name} waveform table")
+        length = encode(prog.length, float(len(x_m)) * prog.length.scale,
+                        name=f"{self.name} program length")
+        period = encode(prog.period, 1.0 / prog.rate_hz, name=f"{self.name} program period")
+        self._write_raw("mode", prog.mode_table)
+        for address, words in blocks:
+            self._write_block(address, words)
+        self._write_program_field("length", prog.length, length)
+        self._write_program_field("period", prog.period, period)
+        return 3 + len(blocks)
+
+    def start_stream(self, x0_m: float) -> None:
+        """Select streaming mode with the first setpoint ``x0_m``, then start (stream kind)."""
+        prog = self.program
+        if prog.kind != "stream" or prog.setpoint is None:
+            raise ProtocolError(self.name, "program.kind is \"table\": upload it with "
+                                           "load_program() and start()")
+        self._check_stroke([x0_m])
+        self._write_raw("mode", prog.mode_stream)
+        self.write_setpoint(x0_m)
+        self.start()
+
+    def write_setpoint(self, x_m: float) -> None:
+        """The position setpoint [m] of a streamed program (checked against the stroke)."""
+        prog = self.program
+        if prog.setpoint is None:
+            raise ProtocolError(self.name, "the register map has no program.setpoint")
+        self._check_stroke([x_m])
+        words = encode(prog.setpoint, x_m, name=f"{self.name} setpoint")
+        self._write_program_field("setpoint", prog.setpoint, words)
+
+    def _write_block(self, address: int, words: list[int]) -> None:
+        self._call(f"writing the waveform table (registers {address}.."
+                   f"{address + len(words) - 1})",
+                   lambda: self._c.write_registers(address, words, device_id=self._unit))
+
+    def _check_stroke(self, x_m: Sequence[float]) -> None:
+        peak = max((abs(float(x)) for x in x_m), default=0.0)
+        if not peak * 1e3 <= self._limits.max_stroke_mm:
+            raise LimitError(f"{self.name}: program displacement {peak * 1e3:.4g} mm exceeds "
+                             f"limits.max_stroke_mm = {self._limits.max_stroke_mm:g}")
+
+    def _write_program_field(self, name: str, fld: RegisterField, words: list[int]) -> None:
+        what = f"writing program {name} (register {fld.address})"
+        if fld.words == 1:
+            self._call(what, lambda: self._c.write_register(fld.address, words[0],
+                                                            device_id=self._unit))
+        else:
+            self._call(what, lambda: self._c.write_registers(fld.address, words,
+                                                             device_id=self._unit))
 
     def heartbeat(self) -> None:
         """Write a new value to the heartbeat register."""

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
+from rig.config import ProgramConfig
 from rig.records import SampleBlock
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "CoilSupply",
     "Daq",
     "Device",
+    "ProgramPlayer",
     "RegisterClient",
     "SerialTransport",
     "reopen",
@@ -201,6 +203,33 @@ class Actuator(Device, Protocol):
 
 
 @runtime_checkable
+
+@runtime_checkable
+class ProgramPlayer(Protocol):
+    """A drive that plays displacement programs (``[actuator.program]`` of the rig config).
+
+    ``program.kind = "table"``: :meth:`load_program` uploads the history (points
+    ``1 / program.rate_hz`` apart), then ``start()`` plays it. ``"stream"``:
+    :meth:`start_stream`, then :meth:`write_setpoint` at the configured rate.
+    """
+
+    @property
+    def program(self) -> ProgramConfig:
+        """How the drive plays programs (rate, table or stream)."""
+        ...
+
+    def load_program(self, x_m: Sequence[float]) -> int:
+        """Upload a history to the drive's waveform table; returns the requests sent."""
+        ...
+
+    def start_stream(self, x0_m: float) -> None:
+        """Select streaming mode at ``x0_m`` and start."""
+        ...
+
+    def write_setpoint(self, x_m: float) -> None:
+        """The next position setpoint of a streamed program [m]."""
+        ...
+
 class Daq(Device, Protocol):
     """The streaming DAQ: SI sample blocks with frame-loss accounting."""
 

@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from rig.config import RegisterField, StatusBits
+from rig.config import RegisterField, StatusBits, WaveformTable
 from rig.errors import LimitError
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "encode",
     "read_spans",
     "status_flags",
+    "table_blocks",
     "words_to_counts",
 ]
 
@@ -117,3 +118,32 @@ def _span(items: list[tuple[str, RegisterField]]) -> ReadSpan:
     last = items[-1][1]
     return ReadSpan(first.table, first.address, last.address + last.words - first.address,
                     tuple(n for n, _ in items))
+
+
+def table_blocks(table: WaveformTable, x_m: Sequence[float], *,
+                 name: str = "waveform table") -> list[tuple[int, list[int]]]:
+    """A displacement history as FC16 blocks ``(register address, words)`` of a waveform table.
+
+    Point k is ``round(x_k / scale)`` as an int16 word at ``table.address + k``; blocks hold at
+    most ``table.block`` registers. :class:`LimitError` (nothing built) for a history longer
+    than the table, or a point that is not finite or does not fit int16.
+    """
+    n = len(x_m)
+    if n < 2:
+        raise LimitError(f"{name}: a program needs at least 2 points, got {n}")
+    if n > table.capacity:
+        raise LimitError(f"{name}: {n} points exceed the drive's buffer of {table.capacity} "
+                         f"points (register {table.address}..{table.address + table.capacity - 1}"
+                         "); shorten the program or lower [actuator.program] rate_hz")
+    words: list[int] = []
+    for k, x in enumerate(x_m):
+        if not math.isfinite(x):
+            raise LimitError(f"{name}: point {k} is not finite ({x})")
+        c = round(x / table.scale)
+        if not -32768 <= c <= 32767:
+            raise LimitError(f"{name}: point {k} = {x:g} m does not fit the table's int16 x "
+                             f"{table.scale:g} m ({-32768 * table.scale:g} .. "
+                             f"{32767 * table.scale:g} m)")
+        words.append(c & 0xFFFF)
+    b = table.block
+    return [(table.address + k, words[k:k + b]) for k in range(0, n, b)]

@@ -47,6 +47,7 @@ __all__ = [
     "DaqChannel",
     "DaqConfig",
     "Limits",
+    "ProgramConfig",
     "RegisterField",
     "RegisterMap",
     "RigConfig",
@@ -57,6 +58,7 @@ __all__ = [
     "SupplyConfig",
     "TcpLink",
     "WatchdogConfig",
+    "WaveformTable",
     "actuator_preset",
     "default_rig_config",
     "dump_rig_config",
@@ -214,6 +216,62 @@ class RegisterMap(_Model):
         return frozenset(a for f in self.writable().values() for a in f.addresses)
 
 
+class WaveformTable(_Model):
+    """A drive's waveform table: ``capacity`` int16 points from ``address`` (holding).
+
+    The table is written in blocks of at most ``block`` registers with function 16; point k
+    lives at register ``address + k`` and holds ``round(x / scale)``.
+    """
+
+    address: int = Field(ge=0, le=65535)
+    capacity: int = Field(ge=2, le=65535)
+    scale: float = Field(default=1e-5, gt=0.0)
+    block: int = Field(default=123, ge=1, le=123)
+
+    @model_validator(mode="after")
+    def _fits(self) -> WaveformTable:
+        if self.address + self.capacity > 65536:
+            raise ValueError(f"table of {self.capacity} registers from {self.address} runs past "
+                             "register 65535")
+        return self
+
+
+class ProgramConfig(_Model):
+    """How the drive plays a displacement program (``[actuator.program]``).
+
+    ``kind = "table"``: the driver uploads the history into ``table`` (FC16 blocks), writes
+    its ``length`` (points) and ``period`` (s per point), selects ``mode_table`` and starts it
+    with ``run``; the drive plays it from its buffer. ``kind = "stream"``: the driver selects
+    ``mode_stream`` and writes one position ``setpoint`` per ``1 / rate_hz`` of DAQ time; the
+    drive follows the last setpoint. ``rate_hz`` is the table's playback rate or the streaming
+    rate.
+    """
+
+    kind: Literal["table", "stream"] = "table"
+    rate_hz: float = Field(default=1000.0, gt=0.0, le=100_000.0, allow_inf_nan=False)
+    table: WaveformTable | None = None
+    length: RegisterField | None = None
+    period: RegisterField | None = None
+    setpoint: RegisterField | None = None
+    mode_table: int = Field(default=2, ge=0, le=65535)
+    mode_stream: int = Field(default=3, ge=0, le=65535)
+
+    @model_validator(mode="after")
+    def _check(self) -> ProgramConfig:
+        if self.kind == "table":
+            for key in ("table", "length", "period"):
+                if getattr(self, key) is None:
+                    raise ValueError(f"program.{key}: required when program.kind = \"table\"")
+        elif self.setpoint is None:
+            raise ValueError("program.setpoint: required when program.kind = \"stream\"")
+        return self
+
+    def registers(self) -> dict[str, RegisterField]:
+        """The program's single registers by name (absent ones left out)."""
+        return {n: f for n in ("length", "period", "setpoint")
+                if (f := getattr(self, n)) is not None}
+
+
 class ActuatorValues(_Model):
     """The raw values written to the control registers."""
 
@@ -322,6 +380,7 @@ class ActuatorConfig(_Model):
     watchdog: WatchdogConfig = Field(default_factory=WatchdogConfig)
     # TOML keys are strings ("1" = "overtravel"): the keys are parsed as integers
     fault_codes: dict[Annotated[int, Field(strict=False)], str] = Field(default_factory=dict)
+    program: ProgramConfig | None = None
 
     @model_validator(mode="before")
     @classmethod
@@ -335,7 +394,31 @@ class ActuatorConfig(_Model):
         if self.profile == "cia402" and self.registers.fault_reset is not None:
             raise ValueError("registers.fault_reset: a cia402 drive resets faults with bit 7 "
                              "of the control word (registers.enable); leave fault_reset out")
+        if self.program is not None:
+            self._check_program(self.program)
         return self
+
+    def _check_program(self, prog: ProgramConfig) -> None:
+        seen = {(f.table, a): n for n, f in self.registers.fields().items() for a in f.addresses}
+        v = self.values
+        for value in (prog.mode_table, prog.mode_stream):
+            if value in (v.mode_idle, v.mode_sine):
+                raise ValueError(f"program: mode value {value} is already mode_idle or "
+                                 "mode_sine")
+        spans = [(n, f.table, list(f.addresses)) for n, f in prog.registers().items()]
+        if prog.table is not None:
+            spans.append(("table", "holding",
+                          list(range(prog.table.address,
+                                     prog.table.address + prog.table.capacity))))
+        for name, table, addrs in spans:
+            if table != "holding":
+                raise ValueError(f"program.{name}: a written register must be in the holding "
+                                 "table")
+            for a in addrs:
+                if (table, a) in seen:
+                    raise ValueError(f"program.{name}: register {a} overlaps "
+                                     f"{seen[(table, a)]}")
+                seen[(table, a)] = f"program.{name}"
 
 
 # --------------------------------------------------------------------------- DAQ
@@ -521,6 +604,7 @@ class Limits(_Model):
     max_temperature_C: float = Field(gt=-273.15, allow_inf_nan=False)
     max_test_s: float = Field(default=3600.0, gt=0.0, allow_inf_nan=False)
     max_pause_s: float = Field(default=3600.0, ge=0.0, allow_inf_nan=False)
+    max_accel_m_s2: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _ranges(self) -> Limits:

@@ -90,9 +90,11 @@ from rig.errors import (
     LinkError,
     RigError,
 )
+from rig.program_step import play_program
 from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 from rig.sinks import BaseSink, Sink, SpecLike
 from sequences.campaign import Campaign, TestSpec
+from sequences.sequencer import PlayProgram
 from sequences.sequencer import (
     BeginTest,
     EndTest,
@@ -1103,6 +1105,8 @@ class Engine:
             self._pause(step)
         elif isinstance(step, Finish):
             self._finish()
+        elif isinstance(step, PlayProgram):
+            play_program(self, step)
         else:
             raise TypeError(f"unknown step {step!r}")
 

@@ -30,6 +30,19 @@ Order
 Current steps run after the matrix tests. A step test settles ``settle_cycles`` at ``from_A``,
 then the current is switched to ``to_A`` at the first recorded sample and ``duration_s`` of
 motion is recorded.
+
+Displacement programs (:mod:`sequences.programs`) run last, each at every one of its
+currents, in the order listed::
+
+    [[programs]]
+    kind = "triangle"              # or "chirp", "random", "file"
+    velocities_m_s = [0.01, 0.05, 0.1]
+    stroke_mm = 10.0
+    currents_A = [0.0, 0.5, 1.0]
+
+A campaign may hold programs only (then ``amplitude_mm``, ``currents_A`` and
+``frequencies_Hz`` may be left out). A ``file`` program's recording is read when the campaign
+is loaded: a file that cannot be read, or whose displacement does not move, is refused then.
 """
 
 from __future__ import annotations
@@ -40,13 +53,14 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from rig.errors import ConfigError
+from rig.errors import ConfigError, LimitError
+from sequences.programs import Chirp, FileHistory, Program, Random, Triangle, render
 
-TestKind = Literal["matrix", "reference", "current_step"]
+TestKind = Literal["matrix", "reference", "current_step", "program"]
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -59,7 +73,10 @@ class TestSpec:
     setpoints and, for repeats, on which repeat it is), so a resumed campaign can match tests.
     For a current-step test ``current_a`` is the current after the step, ``step_from_a`` the
     current before it and ``duration_s`` the recorded time; ``record_cycles`` is then the number
-    of whole or part cycles that time spans.
+    of whole or part cycles that time spans. A program test carries its ``program``;
+    ``frequency_hz`` is then a nominal frequency (see :func:`nominal_frequency_hz`),
+    ``amplitude_m`` the program's peak displacement and ``duration_s`` its length, at the 1 kHz
+    the campaign is checked at.
     """
 
     __test__ = False  # not a pytest test class
@@ -74,6 +91,7 @@ class TestSpec:
     kind: TestKind = "matrix"
     step_from_a: float | None = None
     duration_s: float | None = None
+    program: Program | None = None
 
     @property
     def record_s(self) -> float:
@@ -92,6 +110,73 @@ class CurrentStep(BaseModel):
     frequency_Hz: float = Field(gt=0, allow_inf_nan=False)
     duration_s: float = Field(gt=0, allow_inf_nan=False)
     amplitude_mm: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+
+
+class _ProgramTest(BaseModel):
+    currents_A: list[Annotated[float, Field(allow_inf_nan=False)]] = Field(min_length=1)
+
+    @field_validator("currents_A")
+    @classmethod
+    def _currents(cls, v: list[float]) -> list[float]:
+        return _no_duplicates(v, "A")
+
+    @model_validator(mode="after")
+    def _renders(self) -> _ProgramTest:
+        try:
+            _t, x = render(bare_program(self), CHECK_RATE_HZ)  # type: ignore[arg-type]
+        except LimitError as err:
+            raise ValueError(str(err)) from None
+        span = float(x.max() - x.min()) if len(x) else 0.0
+        if span < 1e-6:
+            where = f"program file {self.path}: " if isinstance(self, FileHistory) else ""
+            raise ValueError(f"{where}the program's displacement does not move (peak-to-peak "
+                             f"{span * 1e3:.3g} mm): a record with no motion")
+        return self
+
+
+class TriangleTest(Triangle, _ProgramTest):
+    """A triangle program at each of ``currents_A``."""
+
+
+class ChirpTest(Chirp, _ProgramTest):
+    """A chirp at each of ``currents_A``."""
+
+
+class RandomTest(Random, _ProgramTest):
+    """Band-limited random displacement at each of ``currents_A``."""
+
+
+class FileTest(FileHistory, _ProgramTest):
+    """A recorded displacement history at each of ``currents_A``."""
+
+
+
+ProgramTest = Annotated[TriangleTest | ChirpTest | RandomTest | FileTest,
+                        Field(discriminator="kind")]
+
+#: the rate a campaign's programs are rendered at to check them (the drive's own rate is used
+#: again before a program is sent)
+CHECK_RATE_HZ = 1000.0
+
+
+def bare_program(entry: TriangleTest | ChirpTest | RandomTest | FileTest) -> Program:
+    """The program of a campaign entry, without its ``currents_A``."""
+    data = entry.model_dump(exclude={"currents_A"})
+    kinds: dict[str, type[Triangle] | type[Chirp] | type[Random] | type[FileHistory]] = {
+        "triangle": Triangle, "chirp": Chirp, "random": Random, "file": FileHistory}
+    return kinds[entry.kind].model_validate(data)
+
+
+def nominal_frequency_hz(program: Program) -> float:
+    """A frequency to label a program test with: the period of its slowest stroke (triangle),
+    the sweep's middle (chirp), half the band (random), 1 Hz (a file)."""
+    if isinstance(program, Triangle):
+        return min(program.velocities_m_s) / (4.0 * program.stroke_mm * 1e-3)
+    if isinstance(program, Chirp):
+        return max(0.5 * (program.f0_hz + program.f1_hz), 0.1)
+    if isinstance(program, Random):
+        return 0.5 * program.band_hz
+    return 1.0
 
 
 def _fmt(value: float) -> str:
@@ -113,9 +198,9 @@ class Campaign(BaseModel):
 
     name: str = Field(min_length=1)
     description: str = ""
-    amplitude_mm: float = Field(gt=0, allow_inf_nan=False)
-    currents_A: list[float] = Field(min_length=1)
-    frequencies_Hz: list[float] = Field(min_length=1)
+    amplitude_mm: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    currents_A: list[float] = Field(default_factory=list)
+    frequencies_Hz: list[float] = Field(default_factory=list)
     settle_cycles: int = Field(default=3, ge=0)
     record_cycles: int = Field(default=5, ge=1)
     order: Literal["as_listed", "random", "reference"] = "as_listed"
@@ -125,6 +210,7 @@ class Campaign(BaseModel):
     reference_frequency_Hz: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     cooling_pause_s: float = Field(default=0.0, ge=0, allow_inf_nan=False)
     current_steps: list[CurrentStep] = Field(default_factory=list)
+    programs: list[ProgramTest] = Field(default_factory=list)
 
     @field_validator("currents_A")
     @classmethod
@@ -141,6 +227,18 @@ class Campaign(BaseModel):
             if not (math.isfinite(x) and x > 0):
                 raise ValueError(f"every frequency must be a positive number of hertz, got {x}")
         return _no_duplicates(v, "Hz")
+
+    @model_validator(mode="after")
+    def _matrix_or_programs(self) -> Campaign:
+        if not self.programs or self.currents_A or self.frequencies_Hz or self.current_steps:
+            for key in ("currents_A", "frequencies_Hz"):
+                if not getattr(self, key):
+                    raise ValueError(f"field '{key}': required field is missing (a list of "
+                                     "at least one value; only a campaign of programs alone "
+                                     "may leave it out)")
+            if self.amplitude_mm is None:
+                raise ValueError("field 'amplitude_mm': required field is missing")
+        return self
 
     @model_validator(mode="after")
     def _order_fields(self) -> Campaign:
@@ -160,8 +258,8 @@ class Campaign(BaseModel):
 
     @property
     def amplitude_m(self) -> float:
-        """Displacement amplitude [m]."""
-        return self.amplitude_mm * 1e-3
+        """Displacement amplitude [m] of the sine tests (0 in a campaign of programs alone)."""
+        return (self.amplitude_mm or 0.0) * 1e-3
 
     def tests(self) -> list[TestSpec]:
         """Every test in run order, indexed from 0."""
@@ -202,7 +300,7 @@ class Campaign(BaseModel):
             base = f"step_I{_fmt(st.from_A)}A-{_fmt(st.to_A)}A_f{_fmt(st.frequency_Hz)}Hz"
             n = step_seen.get(base, 0) + 1
             step_seen[base] = n
-            amp = (st.amplitude_mm if st.amplitude_mm is not None else self.amplitude_mm) * 1e-3
+            amp = st.amplitude_mm * 1e-3 if st.amplitude_mm is not None else self.amplitude_m
             out.append(TestSpec(
                 test_id=base if n == 1 else f"{base}_{n}", index=len(out),
                 current_a=st.to_A, frequency_hz=st.frequency_Hz, amplitude_m=amp,
@@ -210,6 +308,19 @@ class Campaign(BaseModel):
                 record_cycles=max(1, math.ceil(st.duration_s * st.frequency_Hz - 1e-9)),
                 kind="current_step", step_from_a=st.from_A, duration_s=st.duration_s,
             ))
+        kinds_seen: dict[str, int] = {}
+        for entry in self.programs:
+            n = kinds_seen.get(entry.kind, 0) + 1
+            kinds_seen[entry.kind] = n
+            prog = bare_program(entry)
+            t, x = render(prog, CHECK_RATE_HZ)
+            for cur in entry.currents_A:
+                out.append(TestSpec(
+                    test_id=f"{entry.kind}{n}_I{_fmt(cur)}A", index=len(out),
+                    current_a=float(cur), frequency_hz=nominal_frequency_hz(prog),
+                    amplitude_m=float(abs(x).max()), settle_cycles=0, record_cycles=1,
+                    kind="program", duration_s=float(t[-1]), program=prog,
+                ))
         return out
 
 

@@ -18,6 +18,10 @@ The plan of a campaign::
         | Record(duration_s=d, step_to_a=I1)   current-step test: the current is switched
                                           to I1 at the first recorded sample
         StopMotion()                      stop and wait until the rod is still
+      a program test instead: BeginTest, SetCurrent(I), PlayProgram(program), EndTest
+                                          (the drive plays it; its samples are recorded,
+                                          no cycles: it is identified offline, in the
+                                          time domain)
         EndTest(test_id)                  after every fit of the test
         SetCurrent(0), Pause(s, "cooling")   between tests, when cooling_pause_s > 0
     Finish()                              coil off, actuator stopped and disabled, DAQ stopped
@@ -36,9 +40,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.config import Limits
+from rig.config import Limits, ProgramConfig
 from rig.errors import LimitError
-from sequences.campaign import Campaign, TestSpec
+from sequences.campaign import CHECK_RATE_HZ, Campaign, TestSpec
+from sequences.programs import Program, check_program, render
 
 __all__ = [
     "BeginTest",
@@ -50,6 +55,7 @@ __all__ = [
     "Initialize",
     "Pause",
     "PlanOptions",
+    "PlayProgram",
     "Record",
     "SetCurrent",
     "Settle",
@@ -166,6 +172,21 @@ class Record(Step):
 
 
 @dataclass(frozen=True)
+class PlayProgram(Step):
+    """Play a displacement program once, recording every sample, then stop.
+
+    The engine renders it at the drive's rate, checks it against the envelope again, hands
+    it to the drive (:mod:`rig.program_step`) and records until it has finished.
+    """
+
+    program: Program
+
+    def describe(self) -> str:
+        """One line for a dry run."""
+        return f"play {self.program.kind} program and record it"
+
+
+@dataclass(frozen=True)
 class StopMotion(Step):
     """Stop the motion and wait until the rod is still."""
 
@@ -230,6 +251,10 @@ class PlanOptions:
 
 def steps_for_test(spec: TestSpec, options: PlanOptions) -> list[Step]:
     """The steps of one test, from :class:`BeginTest` to :class:`EndTest`."""
+    if spec.kind == "program":
+        assert spec.program is not None
+        return [BeginTest(spec), SetCurrent(spec.current_a), PlayProgram(spec.program),
+                EndTest(spec.test_id)]
     first_a = spec.step_from_a if spec.step_from_a is not None else spec.current_a
     steps: list[Step] = [
         BeginTest(spec),
@@ -316,15 +341,55 @@ class _Walk:
     problems: list[str] = field(default_factory=list)
 
 
+def program_problem(program: Program, limits: Limits, currents: Iterable[float],
+                    force_estimate: ForceEstimate | None = None,
+                    drive: ProgramConfig | None = None) -> tuple[str | None, dict[str, float]]:
+    """Why a program leaves the envelope (``None`` if it does not), and its peaks.
+
+    The whole history is checked (:func:`sequences.programs.check_program`: stroke, velocity,
+    ``limits.max_accel_m_s2``, duration against ``max_test_s``); with a ``force_estimate``, the
+    force at each current is that of a sine with the program's peak stroke and peak velocity.
+    """
+    rate_hz = drive.rate_hz if drive is not None else CHECK_RATE_HZ
+    try:
+        t, x = render(program, rate_hz)
+        peaks = check_program(t, x, limits, max_accel_m_s2=limits.max_accel_m_s2)
+        limits.check_duration(float(t[-1]), f"a {program.kind} program", "max_test_s")
+    except LimitError as err:
+        return f"{program.kind} program: {err}", {}
+    if drive is not None and drive.table is not None and drive.kind == "table" \
+            and len(x) > drive.table.capacity:
+        return (f"{program.kind} program: waveform table of {len(x)} points exceeds the "
+                f"drive's buffer of {drive.table.capacity} points (at [actuator.program] "
+                f"rate_hz = {drive.rate_hz:g}); shorten the program or lower the rate"), {}
+    peaks.pop("force_N", None)
+    if force_estimate is not None and peaks["stroke_m"] > 0:
+        f_eq = peaks["velocity_m_s"] / (2.0 * math.pi * peaks["stroke_m"])
+        for a in currents:
+            f = force_estimate(a, f_eq, peaks["stroke_m"])
+            peaks["force_N"] = max(peaks.get("force_N", 0.0), f)
+            if not f <= limits.max_force_N:
+                return (f"{program.kind} program: estimated peak force {f:.0f} N at {a:g} A "
+                        f"(peak velocity {peaks['velocity_m_s']:.3g} m/s, stroke "
+                        f"{peaks['stroke_m'] * 1e3:.3g} mm) exceeds limits.max_force_N = "
+                        f"{limits.max_force_N:g}"), peaks
+    return None, peaks
+
+
 def check_envelope(campaign: Campaign, limits: Limits,
                    force_estimate: ForceEstimate | None = None,
-                   options: PlanOptions | None = None) -> EnvelopeSummary:
+                   options: PlanOptions | None = None, *,
+                   program: ProgramConfig | None = None) -> EnvelopeSummary:
     """Walk the whole plan and refuse it if any step would leave the safety envelope.
 
     Every current setpoint is checked against ``max_current_A``, every sine against
     ``max_stroke_mm``, ``max_frequency_hz`` and ``max_velocity_m_s`` (2 pi f X), and, with a
     ``force_estimate``, the estimated peak force at each test's currents against
-    ``max_force_N``. Raises :class:`LimitError` naming the first offending test and the limit
+    ``max_force_N``; every displacement program over its whole history
+    (:func:`program_problem`, rendered at the drive's ``program.rate_hz`` when the rig
+    config's ``[actuator.program]`` is given, else at 1 kHz; with it, a waveform table longer
+    than the drive's buffer is refused too). Raises :class:`LimitError`
+    naming the first offending test and the limit
     (and how many tests exceed it in all); nothing is sent to any device.
     """
     w = _Walk()
@@ -384,6 +449,17 @@ def check_envelope(campaign: Campaign, limits: Limits,
             w.peak_current = max(w.peak_current, abs(a))
             w.min_current = min(w.min_current, a)
             test_currents.append(a)
+        if isinstance(step, PlayProgram):
+            problem, peaks = program_problem(step.program, limits, test_currents,
+                                             force_estimate, program)
+            if problem is not None:
+                fail(problem)
+            if peaks:
+                w.max_amp = max(w.max_amp, peaks["stroke_m"])
+                w.max_vel = max(w.max_vel, peaks["velocity_m_s"])
+                if "force_N" in peaks:
+                    w.max_force = peaks["force_N"] if w.max_force is None else max(
+                        w.max_force, peaks["force_N"])
         if isinstance(step, StartMotion):
             motion = step
             w.max_amp = max(w.max_amp, step.amplitude_m)
@@ -472,6 +548,9 @@ def dry_run(campaign: Campaign, limits: Limits, *, slew_rate_a_s: float,
             if s.step_to_a is not None:
                 total += abs(s.step_to_a - current) / slew_rate_a_s
                 current = s.step_to_a
+        elif isinstance(s, PlayProgram):
+            t, _x = render(s.program, CHECK_RATE_HZ)
+            total += float(t[-1])
         elif isinstance(s, StopMotion):
             total += ramp_cycles / freq
         elif isinstance(s, Pause):

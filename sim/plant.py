@@ -55,6 +55,15 @@ class Plant(Protocol):
         """Command the actuator: sine amplitude and frequency, motion on or off."""
         ...
 
+    def set_program(self, x_m: Array, rate_hz: float) -> None:
+        """Follow a displacement history from now (points ``1 / rate_hz`` apart, linear in
+        between, the last point held), in place of the sine, through the servo's lag."""
+        ...
+
+    def stop_program(self) -> None:
+        """Freeze the program's reference at its present value."""
+        ...
+
     def set_current(self, current_a: float) -> None:
         """Command the coil supply output current [A] (0 when the output is off)."""
         ...
@@ -84,6 +93,7 @@ class SimplePlantParams:
     ramp_cycles: float = 1.0
     coil_tau_s: float = 0.02
     temperature_C: float = 25.0
+    servo_tau_s: float = 0.004   # first-order lag of a program's position loop
 
 
 class SimplePlant:
@@ -104,6 +114,12 @@ class SimplePlant:
         self._i = 0.0
         self._i_cmd = 0.0
         self._last = PlantState(0.0, 0.0, 0.0, 0.0, 0.0, self.p.temperature_C, False)
+        # a displacement program: table, rate, start time; None while the sine runs
+        self._prog: Array | None = None
+        self._prog_rate = 1.0
+        self._prog_t0 = 0.0
+        self._prog_stop: float | None = None   # frozen program time
+        self._xp = 0.0   # actuator position under a program
 
     @property
     def t(self) -> float:
@@ -111,10 +127,60 @@ class SimplePlant:
         return self._t
 
     def set_drive(self, amplitude_m: float, frequency_hz: float, running: bool) -> None:
-        """Command the actuator."""
+        """Command the actuator (a sine; ends a program, from where the actuator is)."""
+        if self._prog is not None:
+            if not running:
+                self.stop_program()
+                return
+            self._prog = None
+            self._amp = 0.0
+            self._phase = 0.0
         self._amp_cmd = float(amplitude_m)
         self._freq = float(frequency_hz)
         self._running = bool(running)
+
+    def set_program(self, x_m: Array, rate_hz: float) -> None:
+        """Follow a displacement history from now, through a first-order servo lag."""
+        if self._prog is None:
+            self._xp = self._amp * math.sin(self._phase)
+        self._prog = np.asarray(x_m, dtype=float).copy()
+        self._prog_rate = float(rate_hz)
+        self._prog_t0 = self._t
+        self._prog_stop = None
+        self._amp = self._amp_cmd = 0.0
+
+    def stop_program(self) -> None:
+        """Freeze the program's reference where it is."""
+        if self._prog is not None and self._prog_stop is None:
+            self._prog_stop = self._t - self._prog_t0
+
+    def _ref(self, t: Array) -> Array:
+        assert self._prog is not None
+        tau = t - self._prog_t0
+        if self._prog_stop is not None:
+            tau = np.minimum(tau, self._prog_stop)
+        k = np.arange(len(self._prog)) / self._prog_rate
+        return np.interp(tau, k, self._prog)
+
+    def _run_program(self, t: Array) -> tuple[Array, Array, Array]:
+        """Position, velocity, acceleration of the actuator following the program's reference."""
+        tau_s = self.p.servo_tau_s
+        r = self._ref(np.concatenate([[self._t], t]))
+        n = len(t)
+        x = np.empty(n)
+        v = np.empty(n)
+        xp, tp = self._xp, self._t
+        for k in range(n):
+            dt = t[k] - tp
+            slope = (r[k + 1] - r[k]) / dt
+            e = math.exp(-dt / tau_s)
+            xp = r[k + 1] - tau_s * slope + (xp - r[k] + tau_s * slope) * e
+            x[k] = xp
+            v[k] = (r[k + 1] - xp) / tau_s
+            tp = t[k]
+        self._xp = xp
+        a = np.gradient(v, t) if n > 1 else np.zeros(n)
+        return x, v, a
 
     def set_current(self, current_a: float) -> None:
         """Command the coil current."""
@@ -133,7 +199,9 @@ class SimplePlant:
         target = self._amp_cmd if self._running else 0.0
         rate = max(self._amp_cmd, 1e-6) * self._freq / max(p.ramp_cycles, 1e-9)
         tp = self._t
-        for k in range(n):
+        if self._prog is not None:
+            x, v, a = self._run_program(t)
+        for k in range(n if self._prog is None else 0):
             dt = t[k] - tp
             tp = t[k]
             step = rate * dt
@@ -146,6 +214,12 @@ class SimplePlant:
             v[k] = self._amp * w * math.cos(self._phase)
             a[k] = -self._amp * w * w * math.sin(self._phase)
             cur[k] = self._i
+        if self._prog is not None:
+            for k in range(n):
+                dt = t[k] - tp
+                tp = t[k]
+                self._i += (self._i_cmd - self._i) * (1.0 - math.exp(-dt / p.coil_tau_s))
+                cur[k] = self._i
         i_abs = np.abs(cur)
         params = {
             "Kve": p.Kve, "Cve": p.Cve, "vy": p.vy, "eps_y": p.eps_y, "eps_c": p.eps_c,
@@ -161,7 +235,8 @@ class SimplePlant:
         if n:
             self._t = float(t[-1])
             self._last = PlantState(self._t, float(x[-1]), float(v[-1]), float(F[-1]),
-                                    float(cur[-1]), p.temperature_C, self._amp > 0.0)
+                                    float(cur[-1]), p.temperature_C,
+                                    self._amp > 0.0 or self._prog is not None)
         return SensorBlock(t, x, F, cur, temp)
 
     def state(self) -> PlantState:

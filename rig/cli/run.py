@@ -221,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
                 return 0
 
     # -- the envelope, before anything is energised
-    check_envelope(campaign, rig_config.limits, force_estimate)
+    check_envelope(campaign, rig_config.limits, force_estimate,
+                   program=rig_config.actuator.program)
     if args.dry_run:
         return _dry_run(args, campaign, rig_config, force_estimate, dry_run)
 
@@ -459,7 +460,7 @@ def _run_on(args: argparse.Namespace, campaign: Campaign, campaign_text: str,
         engine = Engine(actuator, daq, supply, config.limits, sink, options, pacer=pacer,
                         operator=_stdin_operator if args.on_trip == "pause" else None,
                         fitter=fitter)
-        check_envelope(campaign, config.limits, force_estimate)
+        check_envelope(campaign, config.limits, force_estimate, program=config.actuator.program)
         try:
             summary = engine.run(plan(campaign, skip=done))
         except KeyboardInterrupt:  # a signal just after the engine had finished and let go

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymodbus import ModbusDeviceIdentification
 from pymodbus.constants import ExcCodes
 from pymodbus.framer import FramerType
@@ -99,6 +100,17 @@ class DriveModel:
         self.starts = 0
         if sim.faults.fault_at_s is not None:
             world.at(sim.faults.fault_at_s, self._inject_fault)
+        # displacement programs: the waveform table and the program registers
+        self.program = config.program
+        self.table: list[int] = []
+        self.program_raw: dict[int, int] = {}
+        if self.program is not None:
+            if self.program.table is not None:
+                self.table = [0] * self.program.table.capacity
+            self.program_raw = {a: 0 for f in self.program.registers().values()
+                                for a in f.addresses}
+        self.program_mode: str | None = None   # "table" or "stream" while selected
+        self.program_end_t = 0.0
         self.cia402: Cia402Machine | None = None
         if config.profile == "cia402":
             self.cia402 = Cia402Machine(delay_reads=sim.faults.cia402_delay_reads,
@@ -118,11 +130,70 @@ class DriveModel:
 
     @property
     def running(self) -> bool:
-        """Whether the sine is being executed."""
-        return self.enabled and self.sine_mode and self.started and self.fault_code == 0
+        """Whether the sine or a program is being executed."""
+        on = self.enabled and self.started and self.fault_code == 0
+        if self.program_mode == "table":
+            return on and self.world.t < self.program_end_t
+        return on and (self.sine_mode or self.program_mode == "stream")
+
+    # ------------------------------------------------------------------ programs
+
+    def _program_write(self, address: int, values: list[int]) -> ExcCodes | None:
+        """A write into the waveform table or a program register."""
+        prog = self.program
+        assert prog is not None
+        tab = prog.table
+        if tab is not None and tab.address <= address < tab.address + tab.capacity:
+            if address + len(values) > tab.address + tab.capacity:
+                return ExcCodes.ILLEGAL_ADDRESS
+            if self.started and self.program_mode == "table":
+                return ExcCodes.ILLEGAL_VALUE   # the table is being played
+            i = address - tab.address
+            self.table[i:i + len(values)] = [int(w) & 0xFFFF for w in values]
+            return None
+        addrs = range(address, address + len(values))
+        if any(a not in self.program_raw for a in addrs):
+            return ExcCodes.ILLEGAL_ADDRESS
+        new = dict(self.program_raw)
+        for a, w in zip(addrs, values, strict=True):
+            new[a] = int(w) & 0xFFFF
+        if prog.length is not None and prog.table is not None:
+            n = _from_words(prog.length, [new[a] for a in prog.length.addresses])
+            if n > prog.table.capacity:
+                return ExcCodes.ILLEGAL_VALUE
+        self.program_raw = new
+        if prog.setpoint is not None and any(a in prog.setpoint.addresses for a in addrs):
+            x = _from_words(prog.setpoint, [new[a] for a in prog.setpoint.addresses]) * \
+                prog.setpoint.scale
+            if abs(x) > self.sim.travel_limit_m:
+                return ExcCodes.ILLEGAL_VALUE
+            if self.program_mode == "stream":
+                self.world.set_setpoint(x)
+        return None
+
+    def _program_field(self, name: str) -> float:
+        prog = self.program
+        assert prog is not None
+        fld = prog.registers()[name]
+        return _from_words(fld, [self.program_raw[a] for a in fld.addresses]) * fld.scale
+
+    def _start_table(self) -> None:
+        """Play the table from the present virtual time."""
+        prog = self.program
+        assert prog is not None and prog.table is not None and prog.length is not None
+        n = round(self._program_field("length") / prog.length.scale)
+        period = self._program_field("period")
+        words = self.table[:n]
+        x = np.array([w - 0x10000 if w >= 0x8000 else w for w in words], dtype=float)
+        x *= prog.table.scale
+        rate = 1.0 / period
+        self.world.set_program(x, rate)
+        self.program_end_t = self.world.t + (n - 1) / rate
 
     def write(self, address: int, values: list[int]) -> ExcCodes | None:
         """A write of ``values`` from ``address``; an exception code to refuse it."""
+        if self.program is not None and address not in self.raw:
+            return self._program_write(address, values)
         new = dict(self.raw)
         for i, w in enumerate(values):
             a = address + i
@@ -145,8 +216,16 @@ class DriveModel:
         if ("enable" in touched and self.cia402 is None
                 and enable not in (v.enable_on, v.enable_off)):
             return ExcCodes.ILLEGAL_VALUE
-        if "mode" in touched and mode not in (v.mode_idle, v.mode_sine):
+        modes = (v.mode_idle, v.mode_sine) if self.program is None else (
+            v.mode_idle, v.mode_sine, self.program.mode_table, self.program.mode_stream)
+        if "mode" in touched and mode not in modes:
             return ExcCodes.ILLEGAL_VALUE
+        if ("run" in touched and run == v.run_start and self.program is not None
+                and mode == self.program.mode_table
+                and not (round(self._program_field("length")
+                               / self.program.registers()["length"].scale) >= 2
+                         and self._program_field("period") > 0)):
+            return ExcCodes.ILLEGAL_VALUE   # no table loaded
         if "fault_reset" in touched and self._get_raw("fault_reset", new) != v.fault_reset:
             return ExcCodes.ILLEGAL_VALUE
         if "run" in touched:
@@ -183,6 +262,11 @@ class DriveModel:
                 self._set_raw("run", v.run_stop)
         if "mode" in touched:
             self.sine_mode = mode == v.mode_sine
+            self.program_mode = None
+            if self.program is not None and mode == self.program.mode_table:
+                self.program_mode = "table"
+            elif self.program is not None and mode == self.program.mode_stream:
+                self.program_mode = "stream"
         if "run" in touched:
             was_started = self.started
             self.started = run == v.run_start
@@ -194,11 +278,20 @@ class DriveModel:
         return None
 
     def _apply(self) -> None:
+        if self.program_mode is not None:
+            on = self.enabled and self.started and self.fault_code == 0
+            if not on:
+                self.world.stop_program()   # the reference holds where it is
+            return
         freq = self.frequency_hz if self.frequency_hz > 0 else 1.0
         self.world.set_drive(self.amplitude_m, freq, self.running)
 
     def _on_start(self) -> None:
         self.starts += 1
+        if self.program_mode == "table":
+            self._start_table()
+        elif self.program_mode == "stream" and self.program is not None:
+            self.world.set_setpoint(self._program_field("setpoint"))
         f = self.sim.faults
         if f.fault_at_start is not None and self.starts == f.fault_at_start:
             self.world.at(self.world.t + f.fault_after_start_s, self._inject_fault)
@@ -276,7 +369,15 @@ class DriveModel:
         for name, fld in sorted(self.fields.items(), key=lambda kv: kv[1].address):
             blocks.append(SimData(fld.address, count=fld.words, values=0,
                                   datatype=DataType.REGISTERS, readonly=name not in writable))
-        return blocks
+        if self.program is not None:
+            for fld in self.program.registers().values():
+                blocks.append(SimData(fld.address, count=fld.words, values=0,
+                                      datatype=DataType.REGISTERS))
+            if self.program.table is not None:
+                tab = self.program.table
+                blocks.append(SimData(tab.address, count=tab.capacity, values=0,
+                                      datatype=DataType.REGISTERS))
+        return sorted(blocks, key=lambda b: b.address)
 
 
 @dataclass(frozen=True)

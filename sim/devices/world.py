@@ -111,6 +111,22 @@ class SimWorld:
             self._catch_up()
             self.plant.set_drive(amplitude_m, frequency_hz, running)
 
+    def set_program(self, x_m: np.ndarray, rate_hz: float) -> None:
+        """Play a displacement history (points ``1 / rate_hz`` apart) from the present time."""
+        with self.lock:
+            self._catch_up()
+            self.plant.set_program(x_m, rate_hz)
+
+    def set_setpoint(self, x_m: float) -> None:
+        """Hold the actuator at ``x_m`` from now on (a streamed setpoint)."""
+        self.set_program(np.array([x_m, x_m]), 1.0)
+
+    def stop_program(self) -> None:
+        """Freeze a program's reference where it is now."""
+        with self.lock:
+            self._catch_up()
+            self.plant.stop_program()
+
     def set_current(self, current_a: float) -> None:
         """Command the coil current, at the present virtual time."""
         with self.lock:

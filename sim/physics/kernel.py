@@ -92,6 +92,10 @@ P_FREQ = next(_p)
 P_RUNNING = next(_p)
 P_RAMP_RATE = next(_p)     # amplitude ramp rate [m/s]
 P_I_CMD = next(_p)
+P_PROG_ON = next(_p)       # 1: the reference is the program table REF, not the sine
+P_PROG_T0 = next(_p)       # time of the table's first point [s]
+P_PROG_RATE = next(_p)     # table points per second [1/s]
+P_PROG_STOP = next(_p)     # program time the reference is frozen at (< 0: not frozen) [s]
 NP = next(_p)
 
 # ----------------------------------------------------------------------------- S: state
@@ -132,6 +136,7 @@ S_E_TH = next(_s)
 S_E_LP = next(_s)
 S_PAR_I = next(_s)      # magnetising current and temperature the parameters were made for
 S_PAR_T = next(_s)
+S_TS = next(_s)         # time at the start of the present substep
 S_PAR0 = next(_s)
 NS = S_PAR0 + NPAR_MAX
 
@@ -528,9 +533,28 @@ def _solve_servo(
 
 
 @njit(cache=True)
-def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no cover - compiled
+def _table_at(P: Array, REF: Array, t: float) -> float:  # pragma: no cover - compiled
+    """The program's reference at time ``t``: linear between points, the ends held."""
+    tau = t - P[P_PROG_T0]
+    if P[P_PROG_STOP] >= 0.0 and tau > P[P_PROG_STOP]:
+        tau = P[P_PROG_STOP]
+    u = tau * P[P_PROG_RATE]
+    n = REF.shape[0]
+    if u <= 0.0:
+        return REF[0]
+    if u >= n - 1:
+        return REF[n - 1]
+    k = int(u)
+    f = u - k
+    return REF[k] + f * (REF[k + 1] - REF[k])
+
+
+@njit(cache=True)
+def _substep(P: Array, LAW: Array, S: Array, h: float,
+             REF: Array) -> None:  # pragma: no cover - compiled
     model = int(P[P_MODEL])
     node = P[P_COMP_ON] > 0.0 or P[P_BL_ON] > 0.0
+    prog = P[P_PROG_ON] > 0.0
     # --- command: amplitude ramp and phase
     target = P[P_AMP_CMD] if P[P_RUNNING] > 0.0 else 0.0
     amp0 = S[S_AMP]
@@ -553,6 +577,13 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
     cs = math.cos(ph)
     r = amp1 * sn
     rd = amp1 * w * cs + amp_dot * sn
+    rp0 = 0.0
+    if prog:
+        ts = S[S_TS]
+        rp0 = _table_at(P, REF, ts)
+        r = _table_at(P, REF, ts + h)
+        rd = (r - rp0) / h
+        S[S_TS] = ts + h
     S[S_REF] = r
     # --- coil (L/R) and the field lag cascaded on it: exact over the substep
     lim = P[P_VCOMP] / P[P_COIL_R]
@@ -592,13 +623,17 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
     if P[P_ACT_IDEAL] > 0.0:
         xa1 = r
         va1 = rd
-        aa1 = -amp1 * w * w * sn + 2.0 * amp_dot * w * cs
+        aa1 = (rd - va0) / h if prog else -amp1 * w * w * sn + 2.0 * amp_dot * w * cs
     else:
         # position loop with velocity feed-forward, evaluated at the middle of the substep
-        phm = ph0 + 0.5 * w * h
-        ampm = 0.5 * (amp0 + amp1)
-        rm = ampm * math.sin(phm)
-        rdm = ampm * w * math.cos(phm) + amp_dot * math.sin(phm)
+        if prog:
+            rm = 0.5 * (rp0 + r)
+            rdm = rd
+        else:
+            phm = ph0 + 0.5 * w * h
+            ampm = 0.5 * (amp0 + amp1)
+            rm = ampm * math.sin(phm)
+            rdm = ampm * w * math.cos(phm) + amp_dot * math.sin(phm)
         xm = xa0 + 0.5 * h * va0
         vcmd = P[P_FF] * rdm + P[P_KP] * (rm - xm)
         vmax = P[P_VMAX]
@@ -670,16 +705,20 @@ def _substep(P: Array, LAW: Array, S: Array, h: float) -> None:  # pragma: no co
 
 
 @njit(cache=True, nogil=True)
-def advance(t_out: Array, P: Array, LAW: Array, S: Array, OUT: Array) -> None:
-    """Advance the plant through the sample times ``t_out``, writing one OUT row per sample."""
+def advance(t_out: Array, P: Array, LAW: Array, S: Array, OUT: Array, REF: Array) -> None:
+    """Advance the plant through the sample times ``t_out``, writing one OUT row per sample.
+
+    ``REF`` is the program table (used when ``P[P_PROG_ON]``; any 1-element array otherwise).
+    """
     n = t_out.shape[0]
     hmax = P[P_HMAX]
     for k in range(n):
         span = t_out[k] - S[S_T]
         nsub = max(1, math.ceil(span / hmax - 1e-9))
         h = span / nsub
+        S[S_TS] = S[S_T]
         for _ in range(nsub):
-            _substep(P, LAW, S, h)
+            _substep(P, LAW, S, h, REF)
         S[S_T] = t_out[k]
         OUT[k, C_XA] = S[S_XA]
         OUT[k, C_VA] = S[S_VA]

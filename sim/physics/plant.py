@@ -118,6 +118,8 @@ class PhysicsPlant:
         K._update_params(self.P, self.LAW, self.S)
         self._hist_t = np.empty(0)
         self._hist_F = np.empty(0)
+        self._ref = np.zeros(1)   # the program table (P_PROG_ON)
+        self.P[K.P_PROG_STOP] = -1.0
         self.trace: Trace | None = None
         self._last = self._state_now()
 
@@ -243,6 +245,11 @@ class PhysicsPlant:
         if not (math.isfinite(frequency_hz) and frequency_hz >= 0):
             raise ValueError(f"frequency must be a finite value >= 0 Hz, got {frequency_hz}")
         P, S = self.P, self.S
+        if P[K.P_PROG_ON] > 0.0:
+            if not running:
+                self.stop_program()
+                return
+            P[K.P_PROG_ON] = 0.0   # a sine ends the program
         if running and S[K.S_AMP] == 0.0 and P[K.P_RUNNING] == 0.0:
             S[K.S_PHASE] = 0.0
         if frequency_hz > 0 and frequency_hz != self._freq:
@@ -253,6 +260,30 @@ class PhysicsPlant:
         cycles = self.config.actuator.ramp_cycles
         span = max(amplitude_m, float(S[K.S_AMP]))
         P[K.P_RAMP_RATE] = span * frequency_hz / cycles if cycles > 0 and frequency_hz > 0 else 0.0
+
+    def set_program(self, x_m: Array, rate_hz: float) -> None:
+        """Follow a displacement history from now (points ``1 / rate_hz`` apart), through the
+        servo (its position loop, valve lag and velocity limit, as for the sine)."""
+        x = np.ascontiguousarray(x_m, dtype=float).copy()
+        if x.ndim != 1 or len(x) < 1 or not np.all(np.isfinite(x)):
+            raise ValueError("a program is a 1-d array of finite positions")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"program rate must be positive, got {rate_hz}")
+        P, S = self.P, self.S
+        self._ref = x
+        P[K.P_PROG_ON] = 1.0
+        P[K.P_PROG_T0] = self.t
+        P[K.P_PROG_RATE] = float(rate_hz)
+        P[K.P_PROG_STOP] = -1.0
+        P[K.P_RUNNING] = 0.0
+        P[K.P_AMP_CMD] = 0.0
+        S[K.S_AMP] = 0.0
+
+    def stop_program(self) -> None:
+        """Freeze the program's reference where it is now."""
+        P = self.P
+        if P[K.P_PROG_ON] > 0.0 and P[K.P_PROG_STOP] < 0.0:
+            P[K.P_PROG_STOP] = max(0.0, self.t - float(P[K.P_PROG_T0]))
 
     def set_current(self, current_a: float) -> None:
         """Command the coil supply output current [A] (0 when the output is off)."""
@@ -273,7 +304,7 @@ class PhysicsPlant:
         if not t[0] > self.t or (n > 1 and np.any(np.diff(t) <= 0)):
             raise ValueError(f"sample times must be strictly increasing and after t = {self.t}")
         out = np.empty((n, K.NC))
-        K.advance(t, self.P, self.LAW, self.S, out)
+        K.advance(t, self.P, self.LAW, self.S, out, self._ref)
         self.trace = self._make_trace(t, out)
         self._last = self._state_now()
         return self._sensors(t, out)
@@ -384,7 +415,8 @@ class PhysicsPlant:
 
     def _state_now(self) -> PlantState:
         S = self.S
-        running = bool(self.P[K.P_RUNNING] > 0 or S[K.S_AMP] > 0)
+        running = bool(self.P[K.P_RUNNING] > 0 or S[K.S_AMP] > 0
+                       or (self.P[K.P_PROG_ON] > 0 and self.P[K.P_PROG_STOP] < 0))
         return PlantState(
             float(S[K.S_T]), float(S[K.S_XA]), float(S[K.S_VA]), float(S[K.S_FCHAIN]),
             float(S[K.S_I]), float(S[K.S_TEMP]), running,
