@@ -293,6 +293,9 @@ def _json_default(obj: Any) -> Any:
         return list(obj)
     if isinstance(obj, Path):
         return str(obj)
+    dump = getattr(obj, "model_dump", None)
+    if callable(dump):  # a pydantic model in a spec (a test's displacement program)
+        return dump(mode="json")
     return repr(obj)
 
 
@@ -383,6 +386,7 @@ class _TestState:
     n_cycles: int = 0
     n_fits: int = 0
     status: str = "running"
+    program: bool = False   # a displacement program: complete with samples and no cycle
 
 
 class _State:
@@ -434,7 +438,8 @@ class _State:
             if h["attempt"] != self.attempts[tid] or h["seq"] != self.seq + 1:
                 raise _Invalid(f"test {tid!r} has inconsistent attempt/sequence numbers")
             self.seq += 1
-            self.tests[tid] = _TestState(tid, self.attempts[tid], self.seq)
+            self.tests[tid] = _TestState(tid, self.attempts[tid], self.seq, program=(
+                (h.get("spec") or {}).get("kind") == "program"))
             self.current = tid
         elif k == "block":
             st = self._need_current(h["test_id"], "sample block")
@@ -449,7 +454,7 @@ class _State:
         elif k in ("test_end", "abort"):
             st = self._need_current(h["test_id"], "end" if k == "test_end" else "abort")
             if k == "test_end" and h["completed"]:
-                if st.n_cycles == 0:
+                if st.n_cycles == 0 and not (st.program and st.n_samples > 0):
                     raise _Invalid(
                         f"test {st.test_id!r} has no recorded cycle and cannot be complete"
                     )

@@ -685,11 +685,16 @@ def predict_record(rec: TimeRecord, model: str, params: Mapping[str, float],
 
 
 def constant_velocity_forces(v: Array, F: Array, velocities: Sequence[float],
-                             rtol: float = 0.01) -> list[dict[str, float]]:
-    """The force-velocity curve of a triangle test: median force at each constant velocity.
+                             rtol: float = 0.01, x: Array | None = None,
+                             ) -> list[dict[str, float]]:
+    """The force-velocity curve of a triangle test: the force at each constant velocity.
 
     For each velocity, the samples whose |v| is within ``rtol`` of it, split by the sign of v;
-    the damper force is half the difference of the two medians (a tare cancels).
+    the damper force is half the difference of the two directions' forces (a tare cancels):
+    their medians, or, given the displacement ``x``, the force at mid-stroke (x = 0) of a
+    straight line F = a + b x fitted to each direction's samples, so that a stiffness (the
+    damper's pre-yield stiffness, a gas spring) over strokes that do not centre on x = 0 does
+    not bias it.
     """
     out = []
     for vel in velocities:
@@ -697,7 +702,10 @@ def constant_velocity_forces(v: Array, F: Array, velocities: Sequence[float],
         pos, neg = near & (v > 0), near & (v < 0)
         if pos.sum() < 3 or neg.sum() < 3:
             raise AnalysisError(f"no constant-velocity stroke at {vel:g} m/s in the record")
-        fp, fn = float(np.median(F[pos])), float(np.median(F[neg]))
+        if x is None:
+            fp, fn = float(np.median(F[pos])), float(np.median(F[neg]))
+        else:
+            fp, fn = (float(np.polyfit(x[sel], F[sel], 1)[1]) for sel in (pos, neg))
         out.append({"velocity_m_s": float(vel), "force_N": 0.5 * (fp - fn),
                     "offset_N": 0.5 * (fp + fn), "samples": int(near.sum())})
     return out

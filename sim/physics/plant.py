@@ -263,13 +263,20 @@ class PhysicsPlant:
 
     def set_program(self, x_m: Array, rate_hz: float) -> None:
         """Follow a displacement history from now (points ``1 / rate_hz`` apart), through the
-        servo (its position loop, valve lag and velocity limit, as for the sine)."""
+        servo (its position loop, valve lag and velocity limit, as for the sine).
+
+        A program has no drive frequency: the parameter laws are taken at
+        ``damper.frequency_ref_Hz`` while it plays.
+        """
         x = np.ascontiguousarray(x_m, dtype=float).copy()
         if x.ndim != 1 or len(x) < 1 or not np.all(np.isfinite(x)):
             raise ValueError("a program is a 1-d array of finite positions")
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"program rate must be positive, got {rate_hz}")
         P, S = self.P, self.S
+        f_ref = self.config.damper.frequency_ref_Hz
+        if self._freq != f_ref:
+            self._set_frequency(f_ref)
         self._ref = x
         P[K.P_PROG_ON] = 1.0
         P[K.P_PROG_T0] = self.t
