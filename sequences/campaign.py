@@ -399,5 +399,27 @@ def parse_toml_model(source: str, text: str, model: type[M]) -> M:
 
 
 def load_campaign(path: str | Path) -> Campaign:
-    """Load and validate a campaign file; raises :class:`ConfigError` naming file and field."""
-    return load_toml_model(path, Campaign)
+    """Load and validate a campaign file; raises :class:`ConfigError` naming file and field.
+
+    The ``path`` of a ``file`` program is relative to the campaign file's folder.
+    """
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{source}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{source}: cannot be read ({err})") from err
+    try:
+        data: dict[str, Any] = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML ({err})") from None
+    base = Path(path).resolve().parent
+    for entry in data.get("programs") or []:
+        if (isinstance(entry, dict) and entry.get("kind") == "file"
+                and isinstance(entry.get("path"), str) and not Path(entry["path"]).is_absolute()):
+            entry["path"] = str(base / entry["path"])
+    try:
+        return Campaign.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(validation_message(source, err)) from None

@@ -17,8 +17,9 @@ Kinds (SI inside, unit suffixes at the edges):
   ``duration_s``, with a half-second cosine taper in and out;
 * ``random``: band-limited Gaussian displacement (``rms_mm``, up to ``band_hz``), from
   ``seed``, tapered in and out;
-* ``file``: the ``x`` column of a recording CSV (an earthquake response), resampled linearly to
-  the rate, its mean removed.
+* ``file``: the ``x`` column of a recording CSV (an earthquake response), or the window
+  ``start_s`` .. ``end_s`` of it, resampled linearly to the rate, its mean removed and tapered
+  in and out over half a second (so it starts and ends at rest at mid-stroke).
 """
 
 from __future__ import annotations
@@ -74,11 +75,14 @@ class Random(_Program):
 
 
 class FileHistory(_Program):
-    """The displacement of a recording (e.g. an earthquake response)."""
+    """The displacement of a recording (e.g. an earthquake response), optionally a window
+    ``start_s`` .. ``end_s`` of it (seconds from the recording's first sample)."""
 
     kind: Literal["file"] = "file"
     path: str
     scale: float = Field(default=1.0, gt=0.0)
+    start_s: float = Field(default=0.0, ge=0.0)
+    end_s: float | None = Field(default=None, gt=0.0)
 
 
 Program = Triangle | Chirp | Random | FileHistory
@@ -161,9 +165,15 @@ def render(program: Program, rate_hz: float) -> tuple[Array, Array]:
         rec = read_recording(Path(program.path))
     except RecordingError as err:
         raise LimitError(f"program file {err}") from None
-    t = np.arange(0.0, rec.t[-1] - rec.t[0], 1.0 / rate_hz)
-    x = np.interp(t, rec.t - rec.t[0], rec.x) * program.scale
-    return t, x - float(np.mean(x))
+    span = float(rec.t[-1] - rec.t[0])
+    end = span if program.end_s is None else min(program.end_s, span)
+    if end - program.start_s < 2.0 * _TAPER_S:
+        raise LimitError(f"program file {program.path}: window {program.start_s:g} .. "
+                         f"{end:g} s of a {span:g} s recording is shorter than "
+                         f"{2 * _TAPER_S:g} s")
+    t = np.arange(0.0, end - program.start_s, 1.0 / rate_hz)
+    x = np.interp(t + program.start_s, rec.t - rec.t[0], rec.x) * program.scale
+    return t, (x - float(np.mean(x))) * _taper(t)
 
 
 def check_program(

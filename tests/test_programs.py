@@ -59,8 +59,12 @@ def test_file_history_is_read_resampled_and_centred(tmp_path) -> None:
     path = write_recording(tmp_path / "quake.csv", ts,
                            {"x_mm": 5.0 + 4.0 * np.sin(ts), "F_N": np.zeros_like(ts)})
     t, x = render(FileHistory(path=str(path)), 200.0)
-    assert t[1] == pytest.approx(0.005) and abs(np.mean(x)) < 1e-12
+    assert t[1] == pytest.approx(0.005) and x[0] == 0.0 and abs(x[-1]) < 1e-9
     assert np.max(x) - np.min(x) == pytest.approx(0.008, rel=1e-3)
+    tw, xw = render(FileHistory(path=str(path), start_s=2.0, end_s=6.0), 200.0)
+    assert tw[-1] == pytest.approx(3.995) and xw[0] == 0.0
+    with pytest.raises(LimitError, match="is shorter than 1 s"):
+        render(FileHistory(path=str(path), start_s=2.0, end_s=2.5), 200.0)
     with pytest.raises(LimitError, match="no such file"):
         render(FileHistory(path=str(tmp_path / "nope.csv")), 200.0)
 
