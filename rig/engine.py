@@ -94,7 +94,6 @@ from rig.program_step import play_program
 from rig.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 from rig.sinks import BaseSink, Sink, SpecLike
 from sequences.campaign import Campaign, TestSpec
-from sequences.sequencer import PlayProgram
 from sequences.sequencer import (
     BeginTest,
     EndTest,
@@ -103,6 +102,7 @@ from sequences.sequencer import (
     Initialize,
     Pause,
     PlanOptions,
+    PlayProgram,
     Record,
     SetCurrent,
     Settle,

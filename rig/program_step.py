@@ -82,12 +82,12 @@ def play_program(engine: Engine, step: PlayProgram) -> None:
     engine._phase = "record"
     try:
         if cfg.kind == "table":
-            player.load_program(x)
+            player.load_program(x.tolist())
             engine.actuator.start()
             engine._motion_on = True
             _pump_until(engine, engine._t_daq + duration + PROGRAM_TAIL_S)
         else:
-            _stream(engine, player, x, cfg.rate_hz)
+            _stream(engine, player, x.tolist(), cfg.rate_hz)
     finally:
         engine._phase = "idle"
     engine.actuator.stop()

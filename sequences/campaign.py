@@ -168,8 +168,11 @@ def bare_program(entry: TriangleTest | ChirpTest | RandomTest | FileTest) -> Pro
 
 
 def nominal_frequency_hz(program: Program) -> float:
-    """A frequency to label a program test with: the period of its slowest stroke (triangle),
-    the sweep's middle (chirp), half the band (random), 1 Hz (a file)."""
+    """A frequency to label a program test with.
+
+    The period of its slowest stroke (triangle), the sweep's middle (chirp), half the band
+    (random), 1 Hz (a file).
+    """
     if isinstance(program, Triangle):
         return min(program.velocities_m_s) / (4.0 * program.stroke_mm * 1e-3)
     if isinstance(program, Chirp):

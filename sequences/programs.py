@@ -75,8 +75,10 @@ class Random(_Program):
 
 
 class FileHistory(_Program):
-    """The displacement of a recording (e.g. an earthquake response), optionally a window
-    ``start_s`` .. ``end_s`` of it (seconds from the recording's first sample)."""
+    """The displacement of a recording (e.g. an earthquake response).
+
+    Optionally a window ``start_s`` .. ``end_s`` of it (seconds from its first sample).
+    """
 
     kind: Literal["file"] = "file"
     path: str

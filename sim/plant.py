@@ -56,8 +56,10 @@ class Plant(Protocol):
         ...
 
     def set_program(self, x_m: Array, rate_hz: float) -> None:
-        """Follow a displacement history from now (points ``1 / rate_hz`` apart, linear in
-        between, the last point held), in place of the sine, through the servo's lag."""
+        """Follow a displacement history from now, in place of the sine, through the servo's lag.
+
+        Points are ``1 / rate_hz`` apart, linear in between; the last point is held.
+        """
         ...
 
     def stop_program(self) -> None:

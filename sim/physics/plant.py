@@ -262,8 +262,9 @@ class PhysicsPlant:
         P[K.P_RAMP_RATE] = span * frequency_hz / cycles if cycles > 0 and frequency_hz > 0 else 0.0
 
     def set_program(self, x_m: Array, rate_hz: float) -> None:
-        """Follow a displacement history from now (points ``1 / rate_hz`` apart), through the
-        servo (its position loop, valve lag and velocity limit, as for the sine).
+        """Follow a displacement history from now (points ``1 / rate_hz`` apart).
+
+        Through the servo: its position loop, valve lag and velocity limit, as for the sine.
 
         A program has no drive frequency: the parameter laws are taken at
         ``damper.frequency_ref_Hz`` while it plays.

@@ -123,9 +123,9 @@ def test_streamed_setpoints_are_these_bytes() -> None:
         port.add((rtu("01 10 00 16 00 02 04 FFFF FC18"), rtu("01 10 00 16 00 02")))  # -1 mm
         act.start_stream(0.001)
         act.write_setpoint(-0.001)
-        with pytest.raises(ProtocolError, match="program.kind is \"stream\""):
+        with pytest.raises(ProtocolError, match=r"program\.kind is \"stream\""):
             act.load_program([0.0, 0.001])
-        with pytest.raises(LimitError, match="exceeds limits.max_stroke_mm"):
+        with pytest.raises(LimitError, match=r"exceeds limits\.max_stroke_mm"):
             act.write_setpoint(0.06)
         port.check()
     finally:
@@ -153,5 +153,5 @@ def test_the_program_registers_may_not_overlap_the_map() -> None:
     data["program"] = bad.model_dump()
     from rig.config import ActuatorConfig
 
-    with pytest.raises(ValueError, match="program.length: register 10 overlaps status"):
+    with pytest.raises(ValueError, match=r"program\.length: register 10 overlaps status"):
         ActuatorConfig.model_validate(data)

@@ -19,14 +19,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from engine_helpers import SimRun, run_on_sim
+from engine_helpers import SimRun, rig_config, run_on_sim
 from scipy.signal import savgol_filter
 
 from rig.analysis.models import Motion, nvep
 from rig.analysis.timedomain import constant_velocity_forces
 from rig.cli import main as rig_main
 from rig.inputs import iter_sources, read_source
-from sequences.campaign import Campaign
+from sequences.campaign import Campaign, bare_program
+from sequences.programs import render
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -109,3 +110,34 @@ def test_rig_fit_identifies_the_random_records_with_the_plants_nvep_parameters(
         for key in NVEP_KEYS:
             tol = 0.20 if (cur, key) == (0.5, "Cve") else 0.05
             assert fit["params"][key] == pytest.approx(truth[key], rel=tol), (cur, key)
+
+
+def test_a_drive_that_streams_setpoints_plays_the_program_at_the_configured_rate(
+    tmp_path: Path,
+) -> None:
+    """``[actuator.program] kind = "stream"``: one setpoint per 1 / rate_hz of DAQ time.
+
+    A held setpoint carries no velocity feed-forward, so the drive's position loop (20 Hz)
+    falls short at the 2 ms reversals by about v / (2 pi 20 Hz) plus a setpoint period:
+    the peaks are held to 10 % (about 6 % short on this plant)."""
+    base = rig_config()
+    assert base.actuator.program is not None
+    prog = base.actuator.program.model_copy(update={"kind": "stream", "rate_hz": 200.0})
+    cfg = base.model_copy(update={"actuator": base.actuator.model_copy(
+        update={"program": prog})})
+    camp = Campaign.model_validate({"name": "stream", "programs": [
+        {"kind": "triangle", "velocities_m_s": [0.02], "stroke_mm": 5.0, "strokes": 2,
+         "currents_A": [0.5]}]})
+    r = run_on_sim(tmp_path, camp, config=cfg)
+    assert r.error is None and r.summary is not None
+    assert r.summary.completed == ["triangle1_I0.50A"] and r.state.safe
+    (event,) = r.recorder.events("program")
+    assert event.data["mode"] == "stream"
+    n = int(event.data["points"])
+    _t, x = render(bare_program(camp.programs[0]), 200.0)
+    assert n == len(x)
+    blocks = r.recorder.kinds("block")
+    xs = np.concatenate([b.x_m for b in blocks])
+    assert float(xs.max()) == pytest.approx(float(x.max()), rel=0.10)
+    assert float(xs.min()) == pytest.approx(float(x.min()), rel=0.10)
+    assert r.state.actuator_requests > n   # a setpoint write per point, beside the rest
