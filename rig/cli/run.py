@@ -221,6 +221,10 @@ def run(args: argparse.Namespace) -> int:
                 return 0
 
     # -- the envelope, before anything is energised
+    if campaign.programs and rig_config.actuator.program is None:
+        raise InputError(f"{args.rig}: campaign {campaign.name!r} has displacement programs, "
+                         "but the rig config has no [actuator.program] (how the drive plays "
+                         "them: a waveform table or streamed setpoints)")
     check_envelope(campaign, rig_config.limits, force_estimate,
                    program=rig_config.actuator.program)
     if args.dry_run:

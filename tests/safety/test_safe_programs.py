@@ -131,3 +131,17 @@ def test_the_shipped_program_campaigns_load_and_fit_the_default_envelope(
     if name == "force_velocity.toml":
         assert env.max_velocity_m_s == pytest.approx(0.5, rel=1e-6)
         assert {t.current_a for t in camp.tests()} == {0.0, 0.25, 0.5, 0.75, 1.0}
+
+
+def test_a_rig_config_without_a_program_section_refuses_a_program_campaign(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    cfg = default_rig_config()
+    rig = tmp_path / "rig.toml"
+    rig.write_text(dump_rig_config(cfg.model_copy(update={"actuator": cfg.actuator.model_copy(
+        update={"program": None})})), encoding="utf-8")
+    rc = _run(tmp_path, 'name = "p"\n[[programs]]\nkind = "chirp"\namplitude_mm = 2.0\n'
+                        "f0_hz = 1.0\nf1_hz = 5.0\nduration_s = 4.0\ncurrents_A = [0.5]\n",
+              "--rig", str(rig), "--sim", str(_sim_config(tmp_path)))
+    one_line(capsys, rc, "rig.toml", "has displacement programs", "no [actuator.program]")
+    assert not (tmp_path / "out").exists()
