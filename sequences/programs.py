@@ -117,8 +117,8 @@ def _triangle(p: Triangle, rate_hz: float) -> tuple[Array, Array]:
         for _ in range(int(1e7)):
             stop = v * v / (2.0 * acc)
             if flips < p.strokes:
-                if s * v > 0 and s * x + stop >= X:
-                    s, flips = -s, flips + 1  # reverse: the stroke ends at s X
+                if s * v > 0 and s * x + stop + abs(v) * dt >= X:
+                    s, flips = -s, flips + 1  # reverse: the stroke ends within a step of s X
                 target = s * vel
             else:
                 # last leg: brake so as to stop at mid-stroke

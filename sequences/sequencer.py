@@ -107,6 +107,9 @@ class BeginTest(Step):
     def describe(self) -> str:
         """One line for a dry run."""
         s = self.spec
+        if s.program is not None:
+            return (f"begin test {s.index + 1} {s.test_id} ({s.program.kind} program): "
+                    f"I={s.current_a:g} A, {s.record_s:.3g} s, peak {s.amplitude_m * 1e3:.3g} mm")
         return (f"begin test {s.index + 1} {s.test_id} ({s.kind}): I={s.current_a:g} A "
                 f"f={s.frequency_hz:g} Hz X={s.amplitude_m * 1e3:g} mm")
 

@@ -278,12 +278,12 @@ class DriveModel:
         return None
 
     def _apply(self) -> None:
-        if self.program_mode is not None:
-            on = self.enabled and self.started and self.fault_code == 0
-            if not on:
-                self.world.stop_program()   # the reference holds where it is
-            return
         freq = self.frequency_hz if self.frequency_hz > 0 else 1.0
+        if self.program_mode is not None:
+            if not (self.enabled and self.started and self.fault_code == 0):
+                # stopped: a program's reference holds where it is, a sine ramps out
+                self.world.set_drive(self.amplitude_m, freq, False)
+            return
         self.world.set_drive(self.amplitude_m, freq, self.running)
 
     def _on_start(self) -> None:
