@@ -43,6 +43,7 @@ from rig.core.devices import (
     Cia402Config,
     DaqChannel,
     DaqConfig,
+    ProgramConfig,
     RegisterField,
     RegisterMap,
     RtuLink,
@@ -52,6 +53,7 @@ from rig.core.devices import (
     SupplyConfig,
     TcpLink,
     WatchdogConfig,
+    WaveformTable,
     _Model,
     actuator_preset,
 )
@@ -64,6 +66,7 @@ __all__ = [
     "DaqChannel",
     "DaqConfig",
     "Limits",
+    "ProgramConfig",
     "RegisterField",
     "RegisterMap",
     "RigConfig",
@@ -74,6 +77,7 @@ __all__ = [
     "SupplyConfig",
     "TcpLink",
     "WatchdogConfig",
+    "WaveformTable",
     "actuator_preset",
     "default_rig_config",
     "dump_rig_config",
@@ -109,6 +113,7 @@ class Limits(_Model):
     max_temperature_C: float = Field(gt=-273.15, allow_inf_nan=False)
     max_test_s: float = Field(default=3600.0, gt=0.0, allow_inf_nan=False)
     max_pause_s: float = Field(default=3600.0, ge=0.0, allow_inf_nan=False)
+    max_accel_m_s2: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _ranges(self) -> Limits:

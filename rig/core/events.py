@@ -50,6 +50,8 @@ class EventKind(StrEnum):
     FAULT_RESET = "fault_reset"
     #: the DAQ's status byte reported FIFO overruns or ADC saturation
     DAQ_STATUS = "daq_status"
+    #: a displacement program began (data: ``points``, ``rate_hz``, ``duration_s``, ``mode``)
+    PROGRAM = "program"
 
 
 #: The kinds that stop a test (:attr:`rig.engine.RunSummary.trips`).

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 from rig.analysis.online import CycleSplitter
 from rig.core.errors import InterlockTrip
 from rig.core.events import EventKind
+from rig.engine.program import play_program
 from rig.engine.settling import Settler
 from rig.engine.stops import Stop
 from sequences.sequencer import (
@@ -22,6 +23,7 @@ from sequences.sequencer import (
     Finish,
     Initialize,
     Pause,
+    PlayProgram,
     Record,
     SetCurrent,
     Settle,
@@ -229,4 +231,5 @@ STEP_HANDLERS: dict[type[Step], Callable[[Engine, Any], None]] = {
     EndTest: end_test,
     Pause: pause,
     Finish: finish,
+    PlayProgram: play_program,
 }

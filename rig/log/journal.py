@@ -48,6 +48,9 @@ def _json_default(obj: Any) -> Any:
         return list(obj)
     if isinstance(obj, Path):
         return str(obj)
+    dump = getattr(obj, "model_dump", None)
+    if callable(dump):  # a pydantic model in a spec (a test's displacement program)
+        return dump(mode="json")
     return repr(obj)
 
 
