@@ -33,7 +33,7 @@ Effects are a mapping ``name -> {parameter: value}`` in SI units (see :data:`PAR
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +59,10 @@ PARAM_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 CAVITATION_SOFTNESS_N = 20.0
+
+#: additive forces of effects defined in other modules (rig.diagnose.openworld registers
+#: ``unexplained``): name -> force(case, parameters, x, v, a) on the view's samples [N]
+EXTRA_FORCES: dict[str, Callable[[Case, Mapping[str, float], Array, Array, Array], Array]] = {}
 
 
 @njit(cache=True)
@@ -255,6 +259,9 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
     if "friction" in eff:
         vs = max(_get(eff, "friction", "vs", 1e-3), 1e-7)
         add = add + _get(eff, "friction", "Fs") * np.tanh(v / vs)
+    for name, extra in EXTRA_FORCES.items():
+        if name in eff:
+            add = add + extra(case, eff[name], x, v, a)
     y = yF - add
     fit = contact
     cap_arr = None

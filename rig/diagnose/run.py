@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rig.diagnose import between, laws
+from rig.diagnose import between, laws, openworld
 from rig.diagnose import model as M
 from rig.diagnose.cases import Case
 from rig.diagnose.effects import CANDIDATES, Candidate
@@ -27,6 +27,7 @@ from rig.diagnose.select import (
     distinct_frequencies,
     forward_select,
     refit,
+    where,
 )
 
 Array = np.ndarray
@@ -128,6 +129,15 @@ def diagnose(
     # ---- per-test effects
     sel: Selection = forward_select(start, vstart, say, seed, candidates=candidates) if steady \
         else Selection([], [start], [vstart], {}, {}, [])
+    if steady and not sel.steps:  # no named effect: a term of the cycle, if it repeats
+        ow = openworld.try_unexplained(start, vstart, say, seed)
+        if ow is not None and ow.accepted and ow.state is not None:
+            ow.evidence["where"] = where(start, ow.state)
+            sel.steps.append(ow)
+            sel.states.append(ow.state)
+            sel.validation_states.append(ow.evidence.get("validation_state") or vstart)
+        elif ow is not None:
+            sel.rejected[ow.name] = ow
     end = sel.states[-1]
     vend = sel.validation_states[-1]
     # an effect the polish sweep re-fitted to its null (another effect took its part) adds
@@ -329,6 +339,8 @@ def diagnose(
         # parameters as in the final model (a later effect may re-adjust an earlier one)
         ej["parameters_when_added"] = tr.candidate.report(st.effects[tr.name], st.cases)
         ej["parameters"] = tr.candidate.report(end.effects[tr.name], end.cases)
+        if tr.name == openworld.NAME:
+            ej["description"] = openworld.describe(end.effects[tr.name], end.cases)
         effects_json.append(ej)
     tau_final = (lag_ms or 0.0) * 1e-3
     if lag_entry and "name" in lag_entry:

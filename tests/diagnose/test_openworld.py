@@ -1,0 +1,103 @@
+"""The open-world term (``unexplained``): found where the library has no name, silent on noise.
+
+A campaign of the simulated rig with no effect is the null. The same recordings with a force
+outside the named library written onto the load cell (a position-dependent force, the same in
+both directions of motion and growing with the coil current, ``F += 40 N I (x / X)^2``, say a
+magnetic pull of the coil on the rod; even in x and v, so the per-test NVEP, odd under
+(x, v) -> (-x, -v), cannot take it up) are the positive case. The diagnosis must name
+nothing on the first, and on the second report ``unexplained`` with the injected term among
+its terms, its coefficient within 20 %, a description in the right symmetry class, and lower
+identification and validation errors.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dg_scenarios import Scenario, record
+
+from rig.cli import main
+
+pytestmark = pytest.mark.timeout(900)
+
+INJECTED_N = 40.0
+SEED = 811  # an effect-free seed the method was not developed on
+
+
+def _inject(src: Path, dst: Path) -> Path:
+    """Copy the recording CSVs of ``src`` with the end-of-stroke drag added to F_N."""
+    dst.mkdir()
+    for f in sorted(src.glob("*.csv")):
+        lines = f.read_text().splitlines()
+        head = [ln for ln in lines if ln.startswith("#")]
+        cols = lines[len(head)].split(",")
+        if "F_N" not in cols or "t_s" not in cols:  # the campaign's index: copied as it is
+            (dst / f.name).write_text(f.read_text())
+            continue
+        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[len(head) + 1:]])
+        meta = {ln[1:].split("=")[0].strip(): ln.split("=", 1)[1].strip() for ln in head}
+        x = data[:, cols.index("x_mm")] * 1e-3
+        cur = float(meta["current_A"])
+        X = float(meta["amplitude_mm"]) * 1e-3
+        xn = (x - 0.5 * (x.max() + x.min())) / X
+        data[:, cols.index("F_N")] += INJECTED_N * cur * xn**2
+        body = "\n".join(",".join(f"{v:.9g}" for v in row) for row in data)
+        (dst / f.name).write_text("\n".join([*head, lines[len(head)]]) + "\n" + body + "\n")
+    return dst
+
+
+@pytest.fixture(scope="module")
+def null_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("ow")
+    sc = Scenario({}, SEED, record_cycles=5)  # 3 analysed cycles: the residual's repeats
+    return record(sc, tmp / "ident"), record(sc, tmp / "val", validation=True)
+
+
+def _diagnose(ident: Path, val: Path, out: Path) -> dict[str, object]:
+    assert main(["diagnose", str(ident), "--validate", str(val), "--json", str(out),
+                 "--quiet"]) == 0
+    doc: dict[str, object] = json.loads(out.read_text())
+    return doc
+
+
+def test_nothing_is_named_on_an_effect_free_campaign(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    doc = _diagnose(*null_data, tmp_path / "null.json")
+    assert doc["effects"] == []
+    base = doc["baseline"]
+    assert isinstance(base, dict)
+    # the baseline's residual is noise: what repeats is well below what does not
+    assert base["repeatable_force_error"] < 0.5 * base["non_repeatable_force_error"]
+
+
+def test_a_force_outside_the_library_is_reported_as_unexplained(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    ident = _inject(null_data[0], tmp_path / "ident")
+    val = _inject(null_data[1], tmp_path / "val")
+    doc = _diagnose(ident, val, tmp_path / "ow.json")
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert [e["name"] for e in effects] == ["unexplained"]
+    e = effects[0]
+    terms = e["parameters"]["terms_N"]
+    # the injected term, per-test or campaign normalised (the amplitude is the same in every
+    # test, so both columns are one and the first chosen stands)
+    key = next(k for k in terms if k.lstrip("@") == "x^2 I")
+    assert len(terms) <= 5
+    assert terms[key] == pytest.approx(INJECTED_N, rel=0.2)
+    assert "even in x and even in v" in e["description"]
+    assert "position-dependent" in e["description"] and "current" in e["description"]
+    ev = e["evidence"]
+    assert ev["delta_bic"] < -10 and ev["bootstrap"]["stable"] is True
+    assert all(h["gain_on_other"] < 0 for h in ev["heldout"].values())
+    base, final = doc["baseline"], doc["final"]
+    assert isinstance(base, dict) and isinstance(final, dict)
+    assert final["force_error"] < 0.8 * base["force_error"]
+    assert final["validation_force_error"] < 0.8 * base["validation_force_error"]
+    assert final["repeatable_force_error"] < 0.5 * base["repeatable_force_error"]
+    assert {"repeatable_force_error", "non_repeatable_force_error"} <= set(base)
