@@ -133,24 +133,43 @@ def normalised(case: Case, x: Array, v: Array) -> tuple[Array, Array]:
     return x / X, v / V
 
 
-def columns(case: Case, keys: Sequence[str], x: Array, v: Array,
-            refs: Mapping[str, float] | None = None) -> Array:
-    """The library columns ``keys`` on samples (x, v) of ``case`` (N per newton coefficient)."""
-    xn, vn = normalised(case, x, v)
+def term_columns(keys: Sequence[str], x: Array, v: Array, current_a: float | Array,
+                 amplitude_m: float, frequency_hz: float,
+                 refs: Mapping[str, float] | None = None) -> Array:
+    """The library columns ``keys`` (N per newton of coefficient) on samples (x, v) [m, m/s].
+
+    ``amplitude_m`` and ``frequency_hz`` are the test's (the per-test normalisation),
+    ``refs`` the campaign's ``x_ref`` [m] and ``v_ref`` [m/s] (terms marked @).
+    """
+    X = max(abs(amplitude_m), 1e-9)
+    V = max(2.0 * math.pi * frequency_hz * X, 1e-12)
+    xn, vn = x / X, v / V
     xr = vr = None
     if refs is not None:
         xr, vr = x / refs["x_ref"], v / refs["v_ref"]
-    cur = float(case.current_a or 0.0)
     Z = np.empty((len(x), len(keys)))
     for j, k in enumerate(keys):
         term, times_i, camp = _BY_KEY[k]
         if camp:
-            assert xr is not None and vr is not None
+            if xr is None or vr is None:
+                raise ValueError(f"term {k!r} needs the campaign's x_ref and v_ref")
             col = term.f(xr, vr)
         else:
             col = term.f(xn, vn)
-        Z[:, j] = col * cur if times_i else col
+        Z[:, j] = col * current_a if times_i else col
     return Z
+
+
+def known_term(key: str) -> bool:
+    """Whether ``key`` names a library term."""
+    return key in _BY_KEY
+
+
+def columns(case: Case, keys: Sequence[str], x: Array, v: Array,
+            refs: Mapping[str, float] | None = None) -> Array:
+    """The library columns ``keys`` on samples (x, v) of ``case`` (N per newton coefficient)."""
+    return term_columns(keys, x, v, float(case.current_a or 0.0), case.amplitude_m,
+                        case.frequency_hz, refs)
 
 
 def force(case: Case, params: Mapping[str, float], x: Array, v: Array, a: Array) -> Array:

@@ -100,6 +100,10 @@ def effects_from_sim(cfg: Any) -> dict[str, dict[str, float]]:
         side = 1.0 if cav.stroke == "compression" else -1.0
         area = piston - rod if side > 0 else piston
         out["cavitation"] = {"cap": (pabs - pv) * area, "kappa": rod / V, "side": side}
+    ow = getattr(p, "unexplained", None)
+    if ow is not None and ow.enabled and ow.terms_N:
+        out["unexplained"] = {**{k: float(v) for k, v in ow.terms_N.items()},
+                              "x_ref": ow.x_ref_mm * 1e-3, "v_ref": ow.v_ref_mm_s * 1e-3}
     return out
 
 
@@ -221,6 +225,17 @@ def sim_tables(
                                        "cutoff_Hz": 1.0 / (2 * math.pi * sd["tau"])}
     if "backlash" in effects:
         t["plant.backlash"] = {"enabled": True, "gap_mm": effects["backlash"]["b"] * 1e3}
+    if "unexplained" in effects:
+        import json
+
+        from rig.diagnose.openworld import known_term
+
+        u = effects["unexplained"]
+        t["plant.unexplained"] = {"enabled": True, "x_ref_mm": u["x_ref"] * 1e3,
+                                  "v_ref_mm_s": u["v_ref"] * 1e3}
+        # TOML keys of the terms quoted (they hold spaces, ^, |, @)
+        t["plant.unexplained.terms_N"] = {json.dumps(k): float(v) for k, v in u.items()
+                                          if known_term(k)}
     if lag_ms is not None:
         t["plant.field_lag"] = {"enabled": True, "time_constant_ms": lag_ms}
     if remanence is not None:

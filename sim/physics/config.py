@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 EFFECTS: tuple[str, ...] = (
     "accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
-    "compliance", "sensor_delay", "backlash", "cavitation",
+    "compliance", "sensor_delay", "backlash", "cavitation", "unexplained",
 )
 
 DamperModel = Literal["nvep", "hysteretic_biviscous", "bouc_wen"]
@@ -260,6 +260,28 @@ class BacklashConfig(_Strict):
     contact_stiffness_N_mm: float = Field(default=1.0e5, gt=0)
 
 
+class UnexplainedConfig(_Strict):
+    """The open-world term ``rig diagnose`` reports (``sim.physics.unexplained``).
+
+    ``terms_N`` maps library terms (``rig.diagnose.openworld``) to their coefficients [N];
+    ``x_ref_mm`` and ``v_ref_mm_s`` are the campaign scales of the terms marked ``@``.
+    """
+
+    enabled: bool = False
+    terms_N: dict[str, float] = Field(default_factory=dict)
+    x_ref_mm: float = Field(default=25.0, gt=0)
+    v_ref_mm_s: float = Field(default=100.0, gt=0)
+
+    @model_validator(mode="after")
+    def _check_terms(self) -> UnexplainedConfig:
+        from rig.diagnose.openworld import known_term
+
+        bad = [k for k in self.terms_N if not known_term(k)]
+        if bad:
+            raise ValueError(f"field 'unexplained.terms_N': unknown term {bad[0]!r}")
+        return self
+
+
 class CavitationConfig(_Strict):
     """Force saturation when the low-pressure chamber reaches vapour pressure."""
 
@@ -292,6 +314,7 @@ class PlantConfig(_Strict):
     sensor_delay: SensorDelayConfig = Field(default_factory=SensorDelayConfig)
     backlash: BacklashConfig = Field(default_factory=BacklashConfig)
     cavitation: CavitationConfig = Field(default_factory=CavitationConfig)
+    unexplained: UnexplainedConfig = Field(default_factory=UnexplainedConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
     @model_validator(mode="after")

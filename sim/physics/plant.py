@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.physics import kernel as K
+from sim.physics import unexplained
 from sim.physics.config import Law, PlantConfig
 from sim.plant import PlantState, SensorBlock
 
@@ -422,6 +423,9 @@ class PhysicsPlant:
         x = out[:, K.C_XA].copy()
         F = self._delayed(t, out[:, K.C_FSENS].copy())
         cur = out[:, K.C_I].copy()
+        if c.unexplained.enabled:
+            F = F + unexplained.force(c.unexplained, out[:, K.C_XA], out[:, K.C_VA], cur,
+                                      float(self.P[K.P_AMP_CMD]), float(self.P[K.P_FREQ]))
         th = c.thermal_drift
         if th.enabled and th.record_temperature:
             T = out[:, K.C_TEMP].copy()

@@ -20,6 +20,10 @@ import pytest
 from dg_scenarios import Scenario, record
 
 from rig.cli import main
+from rig.recording import read_recordings
+from sequences.campaign import Campaign
+from sim.config import load_sim_config
+from sim.record import record_campaign
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -56,9 +60,9 @@ def null_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return record(sc, tmp / "ident"), record(sc, tmp / "val", validation=True)
 
 
-def _diagnose(ident: Path, val: Path, out: Path) -> dict[str, object]:
+def _diagnose(ident: Path, val: Path, out: Path, *extra: str) -> dict[str, object]:
     assert main(["diagnose", str(ident), "--validate", str(val), "--json", str(out),
-                 "--quiet"]) == 0
+                 "--quiet", *extra]) == 0
     doc: dict[str, object] = json.loads(out.read_text())
     return doc
 
@@ -79,7 +83,8 @@ def test_a_force_outside_the_library_is_reported_as_unexplained(
 ) -> None:
     ident = _inject(null_data[0], tmp_path / "ident")
     val = _inject(null_data[1], tmp_path / "val")
-    doc = _diagnose(ident, val, tmp_path / "ow.json")
+    simf = tmp_path / "fitted.toml"
+    doc = _diagnose(ident, val, tmp_path / "ow.json", "--write-sim", str(simf))
     effects = doc["effects"]
     assert isinstance(effects, list)
     assert [e["name"] for e in effects] == ["unexplained"]
@@ -101,3 +106,25 @@ def test_a_force_outside_the_library_is_reported_as_unexplained(
     assert final["validation_force_error"] < 0.8 * base["validation_force_error"]
     assert final["repeatable_force_error"] < 0.5 * base["repeatable_force_error"]
     assert {"repeatable_force_error", "non_repeatable_force_error"} <= set(base)
+
+    # --write-sim carries the term: the written plant, recorded with and without it on the
+    # same seed (the same noise draw), differs by the injected force
+    cfg = load_sim_config(simf)
+    ow = cfg.plant.unexplained
+    assert ow.enabled and ow.terms_N == pytest.approx(terms)
+    camp = Campaign.model_validate({
+        "name": "ow-check", "amplitude_mm": 25.4, "currents_A": [1.0], "frequencies_Hz": [2.0],
+        "settle_cycles": 2, "record_cycles": 3, "cooling_pause_s": 0.0})
+    off = cfg.model_copy(update={"plant": cfg.plant.model_copy(
+        update={"unexplained": ow.model_copy(update={"enabled": False})})})
+    record_campaign(camp, cfg, tmp_path / "with")
+    record_campaign(camp, off, tmp_path / "without")
+    (a,) = read_recordings([tmp_path / "with"])
+    (b,) = read_recordings([tmp_path / "without"])
+    x = np.asarray(b.x)
+    xn = (x - 0.5 * (x.max() + x.min())) / 0.0254
+    diff = np.asarray(a.F) - np.asarray(b.F)
+    want = INJECTED_N * 1.0 * xn**2
+    want = want - want.mean()
+    diff = diff - diff.mean()
+    assert np.sqrt(np.mean((diff - want) ** 2)) < 0.2 * np.sqrt(np.mean(want**2))
