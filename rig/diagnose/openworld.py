@@ -1,28 +1,33 @@
 """The open-world term: a small interpretable force for a residual no named effect explains.
 
-When the residual repeats from cycle to cycle but no candidate of the library passes the
-evidence, :class:`Unexplained` fits a sparse sum of terms from a fixed library of functions of
-the test's own normalised kinematics (``xn = x / X``, ``vn = v / (2 pi f X)``, X the test's
-amplitude), each optionally times the coil current (``I / 1 A``)::
+When no candidate of the library passes the evidence but the residual repeats from cycle to
+cycle, :class:`Unexplained` fits a sparse sum of terms from a fixed library of functions of the
+kinematics, each optionally times the coil current (``I / 1 A``)::
 
-    F_unexplained = sum_j c_j phi_j(xn, vn) [I / 1 A]
+    F_unexplained = sum_j c_j phi_j(x / X, v / V) [I / 1 A]
 
-The library (:data:`TERMS`) covers the four symmetry classes (even or odd in x, even or odd in
-v): powers of xn, vn, ``sgn(v) = tanh(vn / 0.05)``, ``|vn|`` and their products, plus a force
-that acts only just after each velocity reversal. The terms are chosen by greedy forward
-selection (orthogonal matching pursuit on the same projected quadratic forms as the linear
-candidates: the per-test NVEP's linear columns are projected out first), at most
-:data:`MAX_TERMS`; a term enters only when it lowers the information criterion by more than
-``ln N + 2 ln L`` (L the library's size: the price of choosing it among L). The chosen set is
-then a linear candidate like any other and goes through the same evidence
-(:func:`rig.diagnose.select.assess`: dBIC, held-out halves, the validation set, bootstrap), plus
-two checks of its own (:meth:`Unexplained.checks`): the current model's residual must repeat
-from cycle to cycle, and the term must remove at least :data:`MATERIAL_SHARE` of the repeatable
-residual (a significant but immaterial term is not worth a report).
+with ``X``, ``V`` the test's own amplitude and peak speed, or (terms marked ``@``) the largest
+amplitude and peak speed of the campaign (``x_ref``, ``v_ref``: a term that grows with the
+stroke). The library (:data:`TERMS`, 18 functions, x 2 normalisations x 2 with or without the
+current: 72 columns) covers the four symmetry classes (even or odd in x, even or odd in v):
+powers of x, v, ``sgn(v) = tanh(v / 0.05)``, ``|v|`` and their products, plus a force that acts
+only just after each velocity reversal.
 
-The coefficients are in newtons: the terms are dimensionless, so a term fitted on one amplitude
-and frequency predicts the same force pattern over the cycle at another.
-:func:`describe` turns the fitted term into a sentence for a test engineer.
+Selection: greedy forward selection (orthogonal matching pursuit on the same projected quadratic
+forms as the linear candidates: the per-test NVEP's linear columns are projected out first), at
+most :data:`MAX_TERMS`, a term entering only when it lowers the information criterion by more
+than ``ln N + 2 ln L`` (L the library's size: the price of choosing it among L); then terms whose
+coefficient the tests do not agree on (a seeded bootstrap over tests: 90 % interval wider than
+the estimate) are dropped, the worst first. The chosen set is then a linear candidate like any
+other and goes through the same evidence (:func:`rig.diagnose.select.assess`: dBIC on effective
+samples, held-out halves, the validation set, bootstrap), plus two gates of its own
+(:func:`try_unexplained`): the current model's residual must repeat from cycle to cycle
+(repeatable error at least :data:`REPEATS` times the non-repeatable one), and the term must
+remove at least :data:`MATERIAL_SHARE` of the repeatable residual. The terms are chosen on the
+identification tests only; the held-out halves re-fit their coefficients, not the choice.
+
+The coefficients are in newtons. :func:`describe` turns a fitted term into a sentence for a test
+engineer; ``sim/physics/unexplained.py`` adds it to the simulated load cell (``--write-sim``).
 """
 
 from __future__ import annotations
@@ -100,6 +105,7 @@ _BASE: tuple[Term, ...] = (
     Term("x^3 sgn(v)", lambda x, v: x**3 * _sg(v), "odd", "odd"),
 )
 
+TERMS = _BASE  #: the library's functions of (x, v)
 CURRENT_SUFFIX = " I"
 CAMPAIGN_PREFIX = "@"  # a term in the campaign's units (x / X_ref, v / V_ref), not the test's
 
