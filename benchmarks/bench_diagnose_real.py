@@ -1,4 +1,4 @@
-"""Benchmark of ``rig diagnose`` on real recordings (``../shared/data/real/``), beside the last figures.
+"""Benchmark of ``rig diagnose`` on real recordings (``../shared/data/real/``), with earlier figures.
 
     python benchmarks/bench_diagnose_real.py [--set raw|pre|utfpr ...] [--json OUT]
 
