@@ -1,4 +1,6 @@
-"""Benchmark of ``rig diagnose`` on real recordings (``../shared/data/real/``), with earlier figures.
+"""Benchmark of ``rig diagnose`` on the real recordings, beside the earlier figures.
+
+The recordings: ``../shared/data/real/``.
 
     python benchmarks/bench_diagnose_real.py [--set raw|pre|utfpr ...] [--json OUT]
 
