@@ -153,13 +153,17 @@ class ModbusActuator:
                                            "drive cannot play displacement programs")
         return prog
 
-    def load_program(self, x_m: Sequence[float]) -> int:
+    def load_program(self, x_m: Sequence[float], *,
+                     between: Callable[[], None] | None = None) -> int:
         """Upload a displacement history (points ``1 / program.rate_hz`` apart) to the table.
 
         Everything is checked before the first request (the stroke against ``[limits]``, the
         length against the table's capacity, every point against its int16 register):
         :class:`LimitError` and nothing sent. Then: ``mode = mode_table``, the table in FC16
-        blocks, ``length``, ``period``. Returns the number of write requests sent.
+        blocks, ``length``, ``period``. ``between`` is called after every block: an upload
+        of many blocks to an enabled drive takes longer than its watchdog allows, so the
+        caller feeds it there (the engine's periodic checks, or :meth:`heartbeat`). Returns
+        the number of write requests sent (the table's and the program registers').
         """
         prog = self.program
         if prog.kind != "table" or prog.table is None:
@@ -174,6 +178,8 @@ class ModbusActuator:
         self._write_raw("mode", prog.mode_table)
         for address, words in blocks:
             self._write_block(address, words)
+            if between is not None:
+                between()
         self._write_program_field("length", prog.length, length)
         self._write_program_field("period", prog.period, period)
         return 3 + len(blocks)

@@ -9,7 +9,7 @@ DAQ not streaming) and is meant to be called on every exit path, including after
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -218,8 +218,12 @@ class ProgramPlayer(Protocol):
         """How the drive plays programs (rate, table or stream)."""
         ...
 
-    def load_program(self, x_m: Sequence[float]) -> int:
-        """Upload a history to the drive's waveform table; returns the requests sent."""
+    def load_program(self, x_m: Sequence[float], *,
+                     between: Callable[[], None] | None = None) -> int:
+        """Upload a history to the drive's waveform table; returns the requests sent.
+
+        ``between`` is called after every block (to feed the watchdog).
+        """
         ...
 
     def start_stream(self, x0_m: float) -> None:

@@ -82,7 +82,8 @@ def play_program(engine: Engine, step: PlayProgram) -> None:
     engine._phase = "record"
     try:
         if cfg.kind == "table":
-            player.load_program(x.tolist())
+            # the engine's periodic checks between blocks: heartbeat, drive and supply status
+            player.load_program(x.tolist(), between=engine._periodic)
             engine.actuator.start()
             engine._motion_on = True
             _pump_until(engine, engine._t_daq + duration + PROGRAM_TAIL_S)

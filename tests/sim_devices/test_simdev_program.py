@@ -37,10 +37,12 @@ def test_the_drive_plays_an_uploaded_table_with_its_servo_lag(link: str) -> None
         try:
             act.initialize()
             act.enable()
-            sent = act.load_program(x)
+            sent = act.load_program(x, between=act.heartbeat)
             n_blocks = math.ceil(len(x) / 123)
             assert sent == 3 + n_blocks
             fc16 = [r for r in rig.actuator.requests if r.function_code == 16]
+            beats = [r for r in rig.actuator.requests if r.function_code == 6 and r.address == 6]
+            assert len(beats) == 1 + n_blocks   # initialize, then one after every block
             assert [r.address for r in fc16] == [1000 + 123 * k for k in range(n_blocks)]
             assert [r.count for r in fc16][:-1] == [123] * (n_blocks - 1)
             table = rig.actuator.model.table[:len(x)]
