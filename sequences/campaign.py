@@ -55,7 +55,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from rig.errors import ConfigError, LimitError
 from sequences.programs import Chirp, FileHistory, Program, Random, Triangle, render
@@ -113,6 +122,9 @@ class CurrentStep(BaseModel):
 
 
 class _ProgramTest(BaseModel):
+    # a file program's path resolved against the campaign file's folder (the path field keeps
+    # what the file says, so a campaign read back from a log compares equal)
+    _resolved_path: str | None = PrivateAttr(default=None)
     currents_A: list[Annotated[float, Field(allow_inf_nan=False)]] = Field(min_length=1)
 
     @field_validator("currents_A")
@@ -121,7 +133,11 @@ class _ProgramTest(BaseModel):
         return _no_duplicates(v, "A")
 
     @model_validator(mode="after")
-    def _renders(self) -> _ProgramTest:
+    def _renders(self, info: ValidationInfo) -> _ProgramTest:
+        base = (info.context or {}).get("base_dir") if isinstance(info.context, dict) else None
+        path = getattr(self, "path", None)
+        if isinstance(path, str) and base is not None and not Path(path).is_absolute():
+            self._resolved_path = str(Path(base) / path)
         try:
             _t, x = render(bare_program(self), CHECK_RATE_HZ)  # type: ignore[arg-type]
         except LimitError as err:
@@ -162,6 +178,8 @@ CHECK_RATE_HZ = 1000.0
 def bare_program(entry: TriangleTest | ChirpTest | RandomTest | FileTest) -> Program:
     """The program of a campaign entry, without its ``currents_A``."""
     data = entry.model_dump(exclude={"currents_A"})
+    if entry._resolved_path is not None:
+        data["path"] = entry._resolved_path
     kinds: dict[str, type[Triangle] | type[Chirp] | type[Random] | type[FileHistory]] = {
         "triangle": Triangle, "chirp": Chirp, "random": Random, "file": FileHistory}
     return kinds[entry.kind].model_validate(data)
@@ -417,12 +435,7 @@ def load_campaign(path: str | Path) -> Campaign:
         data: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{source}: not valid TOML ({err})") from None
-    base = Path(path).resolve().parent
-    for entry in data.get("programs") or []:
-        if (isinstance(entry, dict) and entry.get("kind") == "file"
-                and isinstance(entry.get("path"), str) and not Path(entry["path"]).is_absolute()):
-            entry["path"] = str(base / entry["path"])
     try:
-        return Campaign.model_validate(data)
+        return Campaign.model_validate(data, context={"base_dir": Path(path).resolve().parent})
     except ValidationError as err:
         raise ConfigError(validation_message(source, err)) from None

@@ -145,3 +145,18 @@ def test_a_rig_config_without_a_program_section_refuses_a_program_campaign(
               "--rig", str(rig), "--sim", str(_sim_config(tmp_path)))
     one_line(capsys, rc, "rig.toml", "has displacement programs", "no [actuator.program]")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_file_program_is_read_relative_to_its_campaign_and_keeps_the_path_as_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from sequences.campaign import Campaign, parse_toml_model
+
+    text = (SEQUENCES / "validation_programs.toml").read_text(encoding="utf-8")
+    monkeypatch.chdir(tmp_path)   # elsewhere: the path is the campaign file's folder's
+    camp = load_campaign(SEQUENCES / "validation_programs.toml")
+    (quake,) = [t for t in camp.tests() if t.test_id == "file1_I1.00A"]
+    assert quake.program is not None and Path(quake.program.path) == (
+        SEQUENCES / "records" / "maurel_quake_x.csv")
+    monkeypatch.chdir(SEQUENCES)  # a campaign read back from a log compares equal
+    assert parse_toml_model("log", text, Campaign).model_dump() == camp.model_dump()
