@@ -3,7 +3,8 @@
 A rig config is plain data (pydantic models, ``extra="forbid"``, frozen); it does no I/O. One
 function, :func:`load_rig_config`, reads a TOML file and raises :class:`rig.core.errors.ConfigError`
 naming the file and the offending field. :func:`rig.wiring.open_rig` turns a config into opened
-transports and drivers.
+transports and drivers. The device sections' models are defined in :mod:`rig.core.devices` and
+re-exported here, so ``from rig.core.config import ...`` reaches every part of a rig config.
 
 Sections::
 
