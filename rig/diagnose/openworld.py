@@ -34,11 +34,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from rig.analysis.terms import (
+    BY_KEY,
+    CAMPAIGN_PREFIX,
+    CURRENT_SUFFIX,
+    REF_KEYS,
+    REVERSAL_WIDTH,
+    library,
+    term_columns,
+)
 from rig.diagnose import model as M
 from rig.diagnose.candidates.base import Candidate, Param
 from rig.diagnose.candidates.fitting import linear_profile, quad_forms
@@ -50,74 +58,8 @@ Array = np.ndarray
 
 NAME = "unexplained"
 MAX_TERMS = 5
-SIGN_WIDTH = 0.05  # sgn(v) smoothing, as a fraction of the test's peak velocity
-REVERSAL_WIDTH = 0.15  # how far past a reversal (fraction of the peak velocity) the term acts
 MATERIAL_SHARE = 0.10  # least share of the repeatable residual the term must remove
 REPEATS = 0.5  # repeatable error at least this times the non-repeatable one
-
-
-@dataclass(frozen=True)
-class Term:
-    """One library function of the normalised kinematics (xn, vn)."""
-
-    name: str
-    f: Callable[[Array, Array], Array]
-    x_parity: str  # "even" or "odd" in x
-    v_parity: str  # "even" or "odd" in v
-
-
-def _sg(v: Array) -> Array:
-    return np.tanh(v / SIGN_WIDTH)
-
-
-def _rev(x: Array, v: Array) -> Array:
-    return np.tanh(v / SIGN_WIDTH) * np.exp(-np.abs(v) / REVERSAL_WIDTH)
-
-
-_BASE: tuple[Term, ...] = (
-    # odd in v, even in x: damping-like and friction-like forces
-    Term("sgn(v)", lambda x, v: _sg(v), "even", "odd"),
-    Term("v", lambda x, v: v, "even", "odd"),
-    Term("v|v|", lambda x, v: v * np.abs(v), "even", "odd"),
-    Term("v^3", lambda x, v: v**3, "even", "odd"),
-    Term("sgn(v) x^2", lambda x, v: _sg(v) * x**2, "even", "odd"),
-    Term("sgn(v) x^4", lambda x, v: _sg(v) * x**4, "even", "odd"),
-    Term("v x^2", lambda x, v: v * x**2, "even", "odd"),
-    Term("reversal", _rev, "even", "odd"),
-    # odd in x, even in v: spring-like forces
-    Term("x", lambda x, v: x, "odd", "even"),
-    Term("x^3", lambda x, v: x**3, "odd", "even"),
-    Term("x^5", lambda x, v: x**5, "odd", "even"),
-    Term("x |v|", lambda x, v: x * np.abs(v), "odd", "even"),
-    # even in both: compression and extension differ
-    Term("|v|", lambda x, v: np.abs(v), "even", "even"),
-    Term("x^2", lambda x, v: x**2, "even", "even"),
-    Term("x^4", lambda x, v: x**4, "even", "even"),
-    # odd in both: a force that turns with the loop (phase-like)
-    Term("x sgn(v)", lambda x, v: x * _sg(v), "odd", "odd"),
-    Term("x v", lambda x, v: x * v, "odd", "odd"),
-    Term("x^3 sgn(v)", lambda x, v: x**3 * _sg(v), "odd", "odd"),
-)
-
-TERMS = _BASE  #: the library's functions of (x, v)
-CURRENT_SUFFIX = " I"
-CAMPAIGN_PREFIX = "@"  # a term in the campaign's units (x / X_ref, v / V_ref), not the test's
-
-
-def library(with_current: bool) -> list[tuple[str, Term, bool, bool]]:
-    """(key, term, times current, campaign-normalised) for every library column."""
-    out = []
-    for camp in (False, True):
-        for t in _BASE:
-            out.append(((CAMPAIGN_PREFIX if camp else "") + t.name, t, False, camp))
-            if with_current:
-                out.append(((CAMPAIGN_PREFIX if camp else "") + t.name + CURRENT_SUFFIX, t,
-                            True, camp))
-    return out
-
-
-_BY_KEY: dict[str, tuple[Term, bool, bool]] = {k: (t, c, a) for k, t, c, a in library(True)}
-REF_KEYS = ("x_ref", "v_ref")
 
 
 def references(cases: Sequence[Case]) -> dict[str, float]:
@@ -133,38 +75,6 @@ def normalised(case: Case, x: Array, v: Array) -> tuple[Array, Array]:
     return x / X, v / V
 
 
-def term_columns(keys: Sequence[str], x: Array, v: Array, current_a: float | Array,
-                 amplitude_m: float, frequency_hz: float,
-                 refs: Mapping[str, float] | None = None) -> Array:
-    """The library columns ``keys`` (N per newton of coefficient) on samples (x, v) [m, m/s].
-
-    ``amplitude_m`` and ``frequency_hz`` are the test's (the per-test normalisation),
-    ``refs`` the campaign's ``x_ref`` [m] and ``v_ref`` [m/s] (terms marked @).
-    """
-    X = max(abs(amplitude_m), 1e-9)
-    V = max(2.0 * math.pi * frequency_hz * X, 1e-12)
-    xn, vn = x / X, v / V
-    xr = vr = None
-    if refs is not None:
-        xr, vr = x / refs["x_ref"], v / refs["v_ref"]
-    Z = np.empty((len(x), len(keys)))
-    for j, k in enumerate(keys):
-        term, times_i, camp = _BY_KEY[k]
-        if camp:
-            if xr is None or vr is None:
-                raise ValueError(f"term {k!r} needs the campaign's x_ref and v_ref")
-            col = term.f(xr, vr)
-        else:
-            col = term.f(xn, vn)
-        Z[:, j] = col * current_a if times_i else col
-    return Z
-
-
-def known_term(key: str) -> bool:
-    """Whether ``key`` names a library term."""
-    return key in _BY_KEY
-
-
 def columns(case: Case, keys: Sequence[str], x: Array, v: Array,
             refs: Mapping[str, float] | None = None) -> Array:
     """The library columns ``keys`` on samples (x, v) of ``case`` (N per newton coefficient)."""
@@ -174,7 +84,7 @@ def columns(case: Case, keys: Sequence[str], x: Array, v: Array,
 
 def force(case: Case, params: Mapping[str, float], x: Array, v: Array, a: Array) -> Array:
     """The open-world term's force on samples of ``case`` (the model's additive hook)."""
-    keys = [k for k in params if k in _BY_KEY]
+    keys = [k for k in params if k in BY_KEY]
     if not keys:
         return np.zeros_like(x)
     refs = {k: float(params[k]) for k in REF_KEYS} if "x_ref" in params else None
@@ -342,7 +252,7 @@ class Unexplained(Candidate):
 
 def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
     """A sentence for a test engineer: variables, symmetry, where in the cycle, scaling, kin."""
-    keys = [k for k in params if k in _BY_KEY and float(params[k]) != 0.0]
+    keys = [k for k in params if k in BY_KEY and float(params[k]) != 0.0]
     if not keys:
         return "no term"
     # the term's force over one cycle of the largest stroke, at the campaign's mean current
@@ -352,7 +262,7 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
     i_mean = float(np.mean(curs)) if curs else 0.0
     parts: dict[str, Array] = {}
     for k in keys:
-        term, times_i, _camp = _BY_KEY[k]
+        term, times_i, _camp = BY_KEY[k]
         col = term.f(xn, vn)
         # each test's offset takes up the term's mean: only its variation over the cycle shows
         parts[k] = float(params[k]) * (col - col.mean()) * (i_mean if times_i else 1.0)
@@ -361,7 +271,7 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
     e_all = sum(energy.values()) or 1.0
     cls: dict[str, float] = {}
     for k, e in energy.items():
-        t = _BY_KEY[k][0]
+        t = BY_KEY[k][0]
         key = f"{t.x_parity} in x and {t.v_parity} in v"
         cls[key] = cls.get(key, 0.0) + e / e_all
     main = max(cls, key=lambda c: cls[c])
@@ -427,10 +337,10 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
         kin.append("end_stop (a stiffening near the ends)" if ends > 0.5
                    else "accumulator (a spring along the stroke)")
     if cls.get("even in x and even in v", 0.0) > 0.3:
-        e_v = sum(energy[k] for k in keys if _BY_KEY[k][0].x_parity == "even"
-                  and _BY_KEY[k][0].v_parity == "even" and "v" in _BY_KEY[k][0].name)
-        e_x = sum(energy[k] for k in keys if _BY_KEY[k][0].x_parity == "even"
-                  and _BY_KEY[k][0].v_parity == "even" and "v" not in _BY_KEY[k][0].name)
+        e_v = sum(energy[k] for k in keys if BY_KEY[k][0].x_parity == "even"
+                  and BY_KEY[k][0].v_parity == "even" and "v" in BY_KEY[k][0].name)
+        e_x = sum(energy[k] for k in keys if BY_KEY[k][0].x_parity == "even"
+                  and BY_KEY[k][0].v_parity == "even" and "v" not in BY_KEY[k][0].name)
         if e_v >= e_x:
             kin.append("asymmetry (compression and extension forces differ)")
         else:

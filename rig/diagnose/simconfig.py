@@ -229,7 +229,7 @@ def sim_tables(
     if "unexplained" in effects:
         import json
 
-        from rig.diagnose.openworld import known_term
+        from rig.analysis.terms import known_term
 
         u = effects["unexplained"]
         t["plant.unexplained"] = {"enabled": True, "x_ref_mm": u["x_ref"] * 1e3,

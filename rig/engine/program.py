@@ -82,11 +82,11 @@ def play_program(engine: Engine, step: PlayProgram) -> None:
                        f"({cfg.kind})", {"points": len(x), "rate_hz": cfg.rate_hz,
                                          "duration_s": duration, "mode": cfg.kind})
     engine._phase = "record"
-    engine._periodic()   # feed the watchdog now: rendering a long program takes a while
+    engine._devices.check()   # feed the watchdog now: rendering a long program takes a while
     try:
         if cfg.kind == "table":
             # the engine's periodic checks between blocks: heartbeat, drive and supply status
-            player.load_program(x.tolist(), between=engine._periodic)
+            player.load_program(x.tolist(), between=engine._devices.check)
             engine.actuator.start()
             _pump_until(engine, engine._stream.t_daq + duration + PROGRAM_TAIL_S)
         else:

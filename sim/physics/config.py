@@ -274,7 +274,7 @@ class UnexplainedConfig(_Strict):
 
     @model_validator(mode="after")
     def _check_terms(self) -> UnexplainedConfig:
-        from rig.diagnose.openworld import known_term
+        from rig.analysis.terms import known_term
 
         bad = [k for k in self.terms_N if not known_term(k)]
         if bad:

@@ -24,7 +24,7 @@ def force(cfg: UnexplainedConfig, x_m: Array, v_m_s: Array, current_a: Array,
     """The term's force [N] on samples of one block (zero while the drive is at rest)."""
     if not cfg.enabled or not cfg.terms_N or amplitude_m <= 0 or frequency_hz <= 0:
         return np.zeros_like(x_m)
-    from rig.diagnose.openworld import term_columns
+    from rig.analysis.terms import term_columns
 
     keys = list(cfg.terms_N)
     refs: Mapping[str, float] = {"x_ref": cfg.x_ref_mm * 1e-3, "v_ref": cfg.v_ref_mm_s * 1e-3}
