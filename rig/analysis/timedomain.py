@@ -39,6 +39,7 @@ from scipy.signal import savgol_filter
 
 from rig.analysis import spencer
 from rig.analysis.fitting import FitData, FitResult, _stderr, fit_model
+from rig.analysis.lm import LMResult, levenberg_marquardt, scipy_fd
 from rig.analysis.models import MODELS, Motion
 from rig.core.errors import AnalysisError, RecordingError
 from rig.recording import Recording
@@ -384,70 +385,6 @@ def _hbv_on(recs: Sequence[TimeRecord], sel: list[Array] | None, offset: bool) -
     return _algebraic_fit("hysteretic_biviscous", sub, offset, None).params
 
 
-@dataclass
-class _LMResult:
-    x: Array
-    cost: float
-    nfev: int
-    success: bool
-    message: str
-
-
-def _levenberg_marquardt(resid: Any, jac: Any, q0: Array, lo: Array, hi: Array,
-                         max_iter: int, ftol: float = 1e-5) -> _LMResult:
-    """Bounded Levenberg-Marquardt on the normal equations (few parameters, many residuals).
-
-    Steps are clipped to the box; the damping adapts (divided by 3 on success, times 4 on
-    failure). Converged when an accepted step lowers the cost by less than ``ftol`` relative.
-    """
-    q = np.clip(q0, lo, hi)
-    r = resid(q)
-    cost = float(r @ r)
-    lam = 1e-3
-    nfev = 1
-    J = jac(q)
-    for _ in range(max_iter):
-        G = J.T @ J
-        g = J.T @ r
-        d = np.maximum(np.diag(G), 1e-12)
-        accepted = False
-        for _ in range(12):
-            try:
-                step = np.linalg.solve(G + lam * np.diag(d), -g)
-            except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            qn = np.clip(q + step, lo, hi)
-            rn = resid(qn)
-            nfev += 1
-            cn = float(rn @ rn)
-            if np.isfinite(cn) and cn < cost:
-                accepted = True
-                break
-            lam *= 4.0
-        if not accepted:
-            return _LMResult(q, 0.5 * cost, nfev, True, "no further decrease of the cost")
-        rel = (cost - cn) / max(cost, 1e-300)
-        q, r, cost = qn, rn, cn
-        lam = max(lam / 3.0, 1e-9)
-        if rel < ftol:
-            return _LMResult(q, 0.5 * cost, nfev, True,
-                             f"relative cost decrease below {ftol:g}")
-        J = jac(q)
-    return _LMResult(q, 0.5 * cost, nfev, False, "iteration limit reached")
-
-
-def _scipy_fd(resid: Any, q0: Array, lo: Array, hi: Array, max_iter: int) -> _LMResult:
-    """The straightforward baseline: scipy's trust-region reflective, finite-difference Jacobian."""
-    from scipy.optimize import least_squares
-
-    q0 = np.clip(q0, lo + 1e-9, np.where(np.isfinite(hi), hi - 1e-9, hi))
-    res = least_squares(resid, q0, bounds=(lo, hi), method="trf", x_scale="jac",
-                        max_nfev=max_iter, ftol=1e-5, xtol=1e-8)
-    return _LMResult(res.x, float(res.cost), int(res.nfev) * (len(q0) + 1), bool(res.success),
-                     str(res.message))
-
-
 def _integrated_fit(model: str, recs: Sequence[TimeRecord], offset: bool,
                     max_nfev: int, baseline: bool = False) -> FitResult:
     t0 = time.perf_counter()
@@ -550,12 +487,12 @@ def _integrated_fit(model: str, recs: Sequence[TimeRecord], offset: bool,
                     + ([-np.inf] if offset else []))
     hi_b = np.array([math.log(1e13) if kind == "log" else np.inf for _, kind in spec]
                     + ([np.inf] if offset else []))
-    best: _LMResult | None = None
+    best: LMResult | None = None
     for _, q0 in starts[:2]:
         if baseline:
-            res = _scipy_fd(resid, q0, lo_b, hi_b, max_nfev)
+            res = scipy_fd(resid, q0, lo_b, hi_b, max_nfev)
         else:
-            res = _levenberg_marquardt(resid, jac, q0, lo_b, hi_b, max_nfev)
+            res = levenberg_marquardt(resid, jac, q0, lo_b, hi_b, max_nfev)
         nfev += res.nfev
         if best is None or res.cost < best.cost:
             best = res
