@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.core.sink import BaseSink, Sink, SpecLike
+from rig.core.sink import BaseSink, RelaySink, Sink, SpecLike
 from rig.log import CampaignLog, ResumeInfo, TestSetpoint
 
 __all__ = ["BaseSink", "Fanout", "LogSink", "Sink", "SpecLike", "TestSetpoint"]
@@ -84,7 +84,7 @@ class LogSink(BaseSink):
         self.log.close()
 
 
-class Fanout(BaseSink):
+class Fanout(RelaySink):
     """Deliver each record to every sink in order; one failing sink does not starve the others.
 
     After all sinks had the record, the first exception is re-raised; ``on_error`` (if given)
@@ -99,7 +99,8 @@ class Fanout(BaseSink):
         self.sinks = tuple(sinks)
         self.on_error = on_error
 
-    def _each(self, method: str, *args: Any) -> None:
+    def relay(self, method: str, *args: Any) -> None:
+        """Call ``method`` on every sink, each one even if another fails; raise the first error."""
         first: Exception | None = None
         for s in self.sinks:
             try:
@@ -111,31 +112,7 @@ class Fanout(BaseSink):
         if first is not None:
             raise first
 
-    def on_test_start(self, spec: SpecLike) -> None:
-        """Forward."""
-        self._each("on_test_start", spec)
-
-    def on_block(self, block: SampleBlock) -> None:
-        """Forward."""
-        self._each("on_block", block)
-
-    def on_cycle(self, cycle: CycleRecord) -> None:
-        """Forward."""
-        self._each("on_cycle", cycle)
-
-    def on_fit(self, fit: FitRecord) -> None:
-        """Forward."""
-        self._each("on_fit", fit)
-
-    def on_event(self, event: EventRecord) -> None:
-        """Forward."""
-        self._each("on_event", event)
-
-    def on_test_end(self, test_id: str, completed: bool) -> None:
-        """Forward."""
-        self._each("on_test_end", test_id, completed)
-
     def close(self) -> None:
         """Close every sink (each one even if another fails)."""
-        self._each("close")
+        self.relay("close")
 

@@ -17,11 +17,11 @@ themselves (log writer, fan-out) are in :mod:`rig.sinks`, the live view in :mod:
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
 
-__all__ = ["BaseSink", "Sink", "SpecLike"]
+__all__ = ["BaseSink", "RelaySink", "Sink", "SpecLike"]
 
 
 @runtime_checkable
@@ -109,3 +109,39 @@ class BaseSink:
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+class RelaySink(BaseSink):
+    """A sink that hands every record to one method, :meth:`relay` (fan-outs, queues).
+
+    Subclasses define ``relay(method, *args)`` (the :class:`Sink` method's name and its
+    arguments) and their own :meth:`close`.
+    """
+
+    def relay(self, method: str, *args: Any) -> None:  # pragma: no cover - abstract
+        """Deliver one call of ``method`` with ``args``."""
+        raise NotImplementedError
+
+    def on_test_start(self, spec: SpecLike) -> None:
+        """Relay."""
+        self.relay("on_test_start", spec)
+
+    def on_block(self, block: SampleBlock) -> None:
+        """Relay."""
+        self.relay("on_block", block)
+
+    def on_cycle(self, cycle: CycleRecord) -> None:
+        """Relay."""
+        self.relay("on_cycle", cycle)
+
+    def on_fit(self, fit: FitRecord) -> None:
+        """Relay."""
+        self.relay("on_fit", fit)
+
+    def on_event(self, event: EventRecord) -> None:
+        """Relay."""
+        self.relay("on_event", event)
+
+    def on_test_end(self, test_id: str, completed: bool) -> None:
+        """Relay."""
+        self.relay("on_test_end", test_id, completed)

@@ -7,13 +7,12 @@ import threading
 import time
 from typing import Any
 
-from rig.core.records import CycleRecord, EventRecord, FitRecord, SampleBlock
-from rig.core.sink import BaseSink, Sink, SpecLike
+from rig.core.sink import RelaySink, Sink
 
 __all__ = ["BackgroundSink"]
 
 
-class BackgroundSink(BaseSink):
+class BackgroundSink(RelaySink):
     """Runs another sink in its own thread, so a slow disk never stalls acquisition.
 
     Records are queued in order and delivered in order. If the inner sink fails, every later
@@ -44,7 +43,8 @@ class BackgroundSink(BaseSink):
             finally:
                 self._q.task_done()
 
-    def _put(self, method: str, *args: Any) -> None:
+    def relay(self, method: str, *args: Any) -> None:
+        """Queue the call for the writer thread (raises the inner sink's error, if it failed)."""
         if self.error is not None:
             raise self.error
         if self._closed:
@@ -65,30 +65,6 @@ class BackgroundSink(BaseSink):
         """Raise the inner sink's error, if it failed."""
         if self.error is not None:
             raise self.error
-
-    def on_test_start(self, spec: SpecLike) -> None:
-        """Queue."""
-        self._put("on_test_start", spec)
-
-    def on_block(self, block: SampleBlock) -> None:
-        """Queue."""
-        self._put("on_block", block)
-
-    def on_cycle(self, cycle: CycleRecord) -> None:
-        """Queue."""
-        self._put("on_cycle", cycle)
-
-    def on_fit(self, fit: FitRecord) -> None:
-        """Queue."""
-        self._put("on_fit", fit)
-
-    def on_event(self, event: EventRecord) -> None:
-        """Queue."""
-        self._put("on_event", event)
-
-    def on_test_end(self, test_id: str, completed: bool) -> None:
-        """Queue."""
-        self._put("on_test_end", test_id, completed)
 
     def close(self) -> None:
         """Deliver everything queued, close the inner sink, stop the thread."""
