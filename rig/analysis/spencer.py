@@ -65,6 +65,39 @@ def spencer_1997_si() -> dict[str, float]:
 
 
 @njit(cache=True)
+def _substeps(q: Array, t: Array, v: Array, i: int, um: float, stiff: float,
+              max_sub: int) -> tuple[int, float]:  # pragma: no cover - compiled
+    """RK4 substeps over sample interval ``i`` and their length, from the local stiffness.
+
+    The stiffness is that of the z saturation and of the alpha-coupling at the larger input
+    ``um`` of the interval's two ends; ``q`` in :data:`PARAMS` order.
+    """
+    aa, ab, c0a, c0b, c1a, c1b, k0 = q[0], q[1], q[2], q[3], q[4], q[5], q[6]
+    A = q[11]
+    dt = t[i] - t[i - 1]
+    alpha = aa + ab * um
+    c0 = c0a + c0b * um
+    c1 = c1a + c1b * um
+    vm = max(abs(v[i - 1]), abs(v[i]))
+    rate = stiff * vm + A * abs(alpha) / max(c0 + c1, 1e-30) + k0 / max(c0 + c1, 1e-30)
+    sub = int(min(max_sub, max(1.0, math.ceil(dt * rate / 1.7))))
+    return sub, dt / sub
+
+
+@njit(cache=True)
+def _stage_points(x: Array, v: Array, i: int, s: int, sub: int
+                  ) -> tuple[float, float, float, float, float, float]:  # pragma: no cover
+    """(x, v) at the start, middle and end of substep ``s`` of interval ``i`` (linear)."""
+    f0 = s / sub
+    fm = (s + 0.5) / sub
+    f1 = (s + 1.0) / sub
+    dx = x[i] - x[i - 1]
+    dv = v[i] - v[i - 1]
+    return (x[i - 1] + f0 * dx, v[i - 1] + f0 * dv, x[i - 1] + fm * dx, v[i - 1] + fm * dv,
+            x[i - 1] + f1 * dx, v[i - 1] + f1 * dv)
+
+
+@njit(cache=True)
 def simulate(t: Array, x: Array, v: Array, ucmd: Array, q: Array, max_sub: int
              ) -> tuple[Array, Array]:  # pragma: no cover - compiled
     """Force and filtered input along a record; ``q`` in :data:`PARAMS` order (SI)."""
@@ -82,28 +115,11 @@ def simulate(t: Array, x: Array, v: Array, ucmd: Array, q: Array, max_sub: int
     for i in range(N):
         uc = max(ucmd[i], 0.0)
         if i > 0:
-            dt = t[i] - t[i - 1]
             up = max(ucmd[i - 1], 0.0)  # zero-order hold of the previous command
-            # local stiffness: z saturation and the alpha-coupling at the largest input
-            um = max(u, up)
-            alpha = aa + ab * um
-            c0 = c0a + c0b * um
-            c1 = c1a + c1b * um
-            vm = max(abs(v[i - 1]), abs(v[i]))
-            rate = stiff * vm + A * abs(alpha) / max(c0 + c1, 1e-30) + k0 / max(c0 + c1, 1e-30)
-            sub = int(min(max_sub, max(1.0, math.ceil(dt * rate / 1.7))))
-            h = dt / sub
+            sub, h = _substeps(q, t, v, i, max(u, up), stiff, max_sub)
             dec = math.exp(-eta * h) if eta > 0.0 else 0.0
             for s in range(sub):
-                f0 = s / sub
-                fm = (s + 0.5) / sub
-                f1 = (s + 1.0) / sub
-                xa = x[i - 1] + f0 * (x[i] - x[i - 1])
-                va = v[i - 1] + f0 * (v[i] - v[i - 1])
-                xm = x[i - 1] + fm * (x[i] - x[i - 1])
-                vm2 = v[i - 1] + fm * (v[i] - v[i - 1])
-                xb = x[i - 1] + f1 * (x[i] - x[i - 1])
-                vb = v[i - 1] + f1 * (v[i] - v[i - 1])
+                xa, va, xm, vm2, xb, vb = _stage_points(x, v, i, s, sub)
                 if eta > 0.0:
                     ua = u
                     umid = up + (u - up) * math.exp(-eta * 0.5 * h)
@@ -223,7 +239,7 @@ def simulate_sens(t: Array, x: Array, v: Array, ucmd: Array, q: Array, max_sub: 
     The same RK4 steps as :func:`simulate` (same substeps), with the tangent equations
     integrated alongside, so the Jacobian costs one pass instead of one pass per parameter.
     """
-    aa, ab, c0a, c0b, c1a, c1b, k0, k1, x0 = q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8]
+    c1a, c1b, k1, x0 = q[4], q[5], q[7], q[8]
     gamma, beta, A, n, eta = q[9], q[10], q[11], q[12], q[13]
     N = t.shape[0]
     F = np.empty(N)
@@ -251,28 +267,12 @@ def simulate_sens(t: Array, x: Array, v: Array, ucmd: Array, q: Array, max_sub: 
     ue = 0.0
     for i in range(N):
         if i > 0:
-            dt = t[i] - t[i - 1]
             up = max(ucmd[i - 1], 0.0)
-            um = max(u, up)
-            alpha = aa + ab * um
-            c0 = c0a + c0b * um
-            c1 = c1a + c1b * um
-            vm = max(abs(v[i - 1]), abs(v[i]))
-            rate = stiff * vm + A * abs(alpha) / max(c0 + c1, 1e-30) + k0 / max(c0 + c1, 1e-30)
-            sub = int(min(max_sub, max(1.0, math.ceil(dt * rate / 1.7))))
-            h = dt / sub
+            sub, h = _substeps(q, t, v, i, max(u, up), stiff, max_sub)
             em = math.exp(-eta * 0.5 * h) if eta > 0.0 else 0.0
             e1 = em * em
             for s in range(sub):
-                f0 = s / sub
-                fm = (s + 0.5) / sub
-                f1 = (s + 1.0) / sub
-                xa = x[i - 1] + f0 * (x[i] - x[i - 1])
-                va = v[i - 1] + f0 * (v[i] - v[i - 1])
-                xm = x[i - 1] + fm * (x[i] - x[i - 1])
-                vm2 = v[i - 1] + fm * (v[i] - v[i - 1])
-                xb = x[i - 1] + f1 * (x[i] - x[i - 1])
-                vb = v[i - 1] + f1 * (v[i] - v[i - 1])
+                xa, va, xm, vm2, xb, vb = _stage_points(x, v, i, s, sub)
                 if eta > 0.0:
                     ua, uea = u, ue
                     umid = up + (u - up) * em
