@@ -532,8 +532,7 @@ def _ms(s: float) -> str:
 #: The events the summary at the end of ``rig run`` lists.
 _SUMMARY_KINDS = frozenset({
     EventKind.TRIP, EventKind.FAULT, EventKind.INTERRUPT, EventKind.ERROR,
-    EventKind.SETTLE_TIMEOUT, EventKind.FIT_TIMEOUT, EventKind.FIT_FAILED, EventKind.FAULT_RESET,
-    EventKind.LATE_FIT, EventKind.FREQUENCY_FALLBACK})
+    EventKind.SETTLE_TIMEOUT, EventKind.FIT_TIMEOUT, EventKind.FIT_FAILED, EventKind.FAULT_RESET})
 
 
 def _print_summary(s: RunSummary, campaign: Campaign, total: int, skipped: int,
@@ -548,6 +547,9 @@ def _print_summary(s: RunSummary, campaign: Campaign, total: int, skipped: int,
         print(f"on-line fit latency: median {_ms(s.latency_percentile(50))}, "
               f"p99 {_ms(s.latency_percentile(99))}")
     print(f"samples {s.samples}, lost frames {s.lost_frames}, CRC errors {s.crc_errors}")
+    if s.late_fits or s.frequency_fallbacks:  # one event each in the log
+        print(f"on-line fits: {s.late_fits} came back after their test had ended (not kept), "
+              f"{s.frequency_fallbacks} cycle(s) fitted at the nominal frequency")
     for ev in s.events:
         if ev.kind in _SUMMARY_KINDS:
             who = f" [{ev.test_id}]" if ev.test_id else ""

@@ -541,3 +541,18 @@ def test_every_stop_kind_is_an_event_kind_and_the_strings_are_unchanged() -> Non
     assert EventKind("safe_state") is EventKind.SAFE_STATE
     ev = EventRecord(0.0, str(EventKind.TRIP), "m", None, {})
     assert type(ev.kind) is str and ev.kind == "trip"
+
+
+def test_the_run_summary_counts_late_fits_and_nominal_frequency_cycles(capsys: Any) -> None:
+    from pathlib import Path
+
+    from rig.cli.run import _print_summary
+
+    b = Bench()
+    b.act.speed_error = 0.04
+    s = b.run(campaign(**ONE_TEST))
+    _print_summary(s, campaign(**ONE_TEST), 1, 0, Path("run.h5"))
+    out = capsys.readouterr().out
+    assert ("on-line fits: 0 came back after their test had ended (not kept), 4 cycle(s) "
+            "fitted at the nominal frequency") in out
+    assert "frequency_fallback" not in out  # counted, not listed one by one
