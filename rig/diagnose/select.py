@@ -44,6 +44,10 @@ BIC_MIN = 10.0
 BOOT = 50
 BAD_FRACTION = 0.10
 MODE_BIC = 10.0  # BIC difference below which two modes of an effect are not told apart
+#: least share of the residual sum of squares a named effect must remove: with 10^5 samples
+#: an information criterion passes a force far below the load cell's resolution (a 12 g
+#: "inertia" of 0.04 N on a 1 kN damper); an effect worth naming explains more than that
+MATERIAL_COST_SHARE = 0.005
 
 
 @dataclass
@@ -231,6 +235,11 @@ def assess(
         ev["readjusted"] = {f"{e}.{k}": effects[e][k] for (e, k) in shift}
     if not dbic < -BIC_MIN:
         reasons.append(f"information criterion: dBIC = {dbic:.1f} (needs < {-BIC_MIN:g})")
+    share = 1.0 - float(np.sum(c1)) / max(float(np.sum(c0)), 1e-300)
+    ev["residual_share_removed"] = share
+    if dbic < -BIC_MIN and not share >= MATERIAL_COST_SHARE:
+        reasons.append(f"materiality: it removes {100 * share:.2f} % of the residual sum of "
+                       f"squares (needs {100 * MATERIAL_COST_SHARE:g} %)")
     # held-out halves: where the effect acts in both halves (its score at the full-data
     # estimate below -BIC_MIN on each), the parameters fitted on either must improve the other
     wa, wb = halves(state.cases)
