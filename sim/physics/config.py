@@ -16,7 +16,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 EFFECTS: tuple[str, ...] = (
     "accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
-    "compliance", "sensor_delay", "backlash", "cavitation",
+    "compliance", "sensor_delay", "backlash", "cavitation", "asymmetry", "end_stop",
+    "stroke_friction",
 )
 
 DamperModel = Literal["nvep", "hysteretic_biviscous", "bouc_wen"]
@@ -269,6 +270,53 @@ class CavitationConfig(_Strict):
     stroke: Literal["compression", "rebound"] = "compression"
 
 
+class AsymmetryConfig(_Strict):
+    """Compression and rebound differ: the fluid force x ``(1 + a sgn v)`` (yield and viscous).
+
+    A single-rod damper's valve pressure acts on the full piston in one stroke and on the
+    annulus in the other, so both parts of the force differ by about the same ratio; the two
+    coefficients may also be set apart (a check valve in one stroke, say).
+    """
+
+    enabled: bool = False
+    yield_asymmetry: float = Field(default=0.15, gt=-0.9, lt=0.9,
+                                   description="a: yield force x (1 + a) in compression, "
+                                               "x (1 - a) in rebound")
+    damping_asymmetry: float = Field(default=0.15, gt=-0.9, lt=0.9,
+                                     description="the same for the viscous part")
+
+
+class EndStopConfig(_Strict):
+    """Bump stops near the stroke ends: a stiff spring beyond ``position_mm`` with a smooth onset.
+
+    ``F = k w softplus((x - x_c) / w)`` past the compression stop's contact point ``x_c`` and
+    ``-k w softplus((-x - x_r) / w)`` past the rebound stop's (``w`` the onset width).
+    """
+
+    enabled: bool = False
+    compression_mm: float = Field(default=22.0, gt=0,
+                                  description="contact point of the compression stop (from "
+                                              "mid-stroke)")
+    rebound_mm: float = Field(default=22.0, gt=0,
+                              description="contact point of the rebound stop (from mid-stroke)")
+    stiffness_N_mm: float = Field(default=150.0, gt=0)
+    onset_mm: float = Field(default=1.0, gt=0, description="width of the smooth onset")
+    ends: Literal["both", "compression", "rebound"] = "both"
+
+
+class StrokeFrictionConfig(_Strict):
+    """Seal friction varying along the stroke (side load, seal wear).
+
+    ``max(F0 + F1 x + F2 x^2, 0) tanh(v / v_s)``: unlike ``friction``, not the same everywhere.
+    """
+
+    enabled: bool = False
+    force_N: float = Field(default=20.0, ge=0, description="F0, at mid-stroke")
+    slope_N_mm: float = Field(default=0.8, description="F1")
+    curvature_N_mm2: float = Field(default=0.03, description="F2")
+    smoothing_mm_s: float = Field(default=1.0, gt=0)
+
+
 class SolverConfig(_Strict):
     """Integration: the largest internal step (samples are split into substeps)."""
 
@@ -292,6 +340,9 @@ class PlantConfig(_Strict):
     sensor_delay: SensorDelayConfig = Field(default_factory=SensorDelayConfig)
     backlash: BacklashConfig = Field(default_factory=BacklashConfig)
     cavitation: CavitationConfig = Field(default_factory=CavitationConfig)
+    asymmetry: AsymmetryConfig = Field(default_factory=AsymmetryConfig)
+    end_stop: EndStopConfig = Field(default_factory=EndStopConfig)
+    stroke_friction: StrokeFrictionConfig = Field(default_factory=StrokeFrictionConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
     @model_validator(mode="after")

@@ -84,6 +84,20 @@ P_CAV_SOFT = next(_p)
 P_CAV_SIGN = next(_p)      # +1: compression stroke cavitates, -1: rebound
 P_LP_ON = next(_p)
 P_TAU_LP = next(_p)
+P_ASYM_ON = next(_p)
+P_ASYM_Y = next(_p)        # yield force x (1 + a sgn v)
+P_ASYM_C = next(_p)        # viscous force x (1 + b sgn v)
+P_ES_ON = next(_p)
+P_ES_XC = next(_p)         # compression stop contact point [m]
+P_ES_XR = next(_p)         # rebound stop contact point [m] (from mid-stroke, positive)
+P_ES_KC = next(_p)         # compression stop stiffness [N/m] (0: none)
+P_ES_KR = next(_p)
+P_ES_W = next(_p)          # onset width [m]
+P_SF_ON = next(_p)
+P_SF_F0 = next(_p)         # stroke friction F0 + F1 x + F2 x^2 [N, N/m, N/m^2]
+P_SF_F1 = next(_p)
+P_SF_F2 = next(_p)
+P_SF_VS = next(_p)
 P_HMAX = next(_p)
 P_BW_H = next(_p)          # largest RK4 step of the Bouc-Wen state
 # commands
@@ -185,6 +199,12 @@ def _smooth_min(a: float, b: float, s: float) -> float:  # pragma: no cover - co
 
 
 @njit(cache=True)
+def _softplus(z: float) -> float:  # pragma: no cover - compiled
+    """``log(1 + e^z)`` without overflow (the end stops' smooth onset)."""
+    return max(z, 0.0) + math.log1p(math.exp(-abs(z)))
+
+
+@njit(cache=True)
 def _bw_rates(
     x: float, v: float, y: float, z: float, S: Array
 ) -> tuple[float, float]:  # pragma: no cover - compiled
@@ -275,6 +295,15 @@ def _damper_total(
 ) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """(fluid force after cavitation, seal friction, gas force) at (x, v, a)."""
     ffl = fluid_force(model, x, v, a, S)
+    if P[P_ASYM_ON] > 0.0:
+        if model == M_NVEP:
+            # the yield (Fc) and viscous (Cve, Cvi) parts, each larger on one stroke
+            svi = 0.5 * (1.0 + math.tanh((abs(v) - S[S_PAR0 + 4]) / (4.0 * S[S_PAR0 + 5])))
+            visc = ((1.0 - svi) * S[S_PAR0 + 1] + svi * S[S_PAR0 + 2]) * v
+            yld = S[S_PAR0 + 3] * math.tanh(v / (4.0 * S[S_PAR0 + 6]))
+            ffl += P[P_ASYM_Y] * abs(yld) + P[P_ASYM_C] * abs(visc)
+        else:
+            ffl += P[P_ASYM_Y] * (1.0 if v >= 0.0 else -1.0) * ffl
     pg = 0.0
     if P[P_CAV_ON] > 0.0 or P[P_ACC_ON] > 0.0:
         pg = gas_pressure(P, x)
@@ -288,9 +317,16 @@ def _damper_total(
     ffr = 0.0
     if P[P_FRIC_ON] > 0.0:
         ffr = P[P_FRIC_F] * math.tanh(v / P[P_FRIC_VS])
+    if P[P_SF_ON] > 0.0:
+        fs = max(P[P_SF_F0] + P[P_SF_F1] * x + P[P_SF_F2] * x * x, 0.0)
+        ffr += fs * math.tanh(v / P[P_SF_VS])
     fg = 0.0
     if P[P_ACC_ON] > 0.0:
         fg = (pg - P[P_PATM]) * P[P_AROD] - P[P_TARE]
+    if P[P_ES_ON] > 0.0:
+        w = P[P_ES_W]
+        fg += P[P_ES_KC] * w * _softplus((x - P[P_ES_XC]) / w)
+        fg -= P[P_ES_KR] * w * _softplus((-x - P[P_ES_XR]) / w)
     return ffl, ffr, fg
 
 

@@ -181,6 +181,23 @@ class PhysicsPlant:
         sd = c.sensor_delay
         P[K.P_LP_ON] = float(sd.enabled and sd.mode == "lowpass")
         P[K.P_TAU_LP] = 1.0 / (2.0 * math.pi * sd.cutoff_Hz)
+        asym = c.asymmetry
+        P[K.P_ASYM_ON] = float(asym.enabled)
+        P[K.P_ASYM_Y] = asym.yield_asymmetry
+        P[K.P_ASYM_C] = asym.damping_asymmetry
+        es = c.end_stop
+        P[K.P_ES_ON] = float(es.enabled)
+        P[K.P_ES_XC] = es.compression_mm * 1e-3
+        P[K.P_ES_XR] = es.rebound_mm * 1e-3
+        P[K.P_ES_KC] = es.stiffness_N_mm * 1e3 if es.ends in ("both", "compression") else 0.0
+        P[K.P_ES_KR] = es.stiffness_N_mm * 1e3 if es.ends in ("both", "rebound") else 0.0
+        P[K.P_ES_W] = es.onset_mm * 1e-3
+        sf = c.stroke_friction
+        P[K.P_SF_ON] = float(sf.enabled)
+        P[K.P_SF_F0] = sf.force_N
+        P[K.P_SF_F1] = sf.slope_N_mm * 1e3
+        P[K.P_SF_F2] = sf.curvature_N_mm2 * 1e6
+        P[K.P_SF_VS] = sf.smoothing_mm_s * 1e-3
         P[K.P_HMAX] = c.solver.max_step_us * 1e-6
         P[K.P_BW_H] = self._bouc_wen_step()
 
