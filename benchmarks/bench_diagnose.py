@@ -1,7 +1,7 @@
 """Benchmark of ``rig diagnose``: timing on a 54-test campaign, and the confusion table.
 
     python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
-                                        [--skip-table] [--json OUT]
+                                        [--skip-table] [--effects A,B] [--json OUT]
 
 **Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
@@ -69,17 +69,22 @@ def timing(tmp: Path) -> dict[str, Any]:
             "force_error_after": d.final["force_error"]}
 
 
-def confusion(seeds: list[int], tmp: Path) -> dict[str, Any]:
-    """Hide each effect (two magnitudes, each seed) and count what the diagnosis names."""
+def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> dict[str, Any]:
+    """Hide each effect (two magnitudes, each seed) and count what the diagnosis names.
+
+    ``effects`` keeps only those rows (``none``: the effect-free campaigns).
+    """
     rows: dict[str, dict[str, int]] = {}
     runs = []
     scenarios: list[tuple[str, S.Scenario]] = []
-    for e in S.MAGNITUDES:
+    for e in S.ALL_MAGNITUDES:
+        if effects is not None and e not in effects:
+            continue
         for mag in ("realistic", "weak"):
             for s in seeds:
                 scenarios.append((f"{e} ({mag})", S.single(e, mag, s)))
     null_seeds = [s + 500 for s in seeds] + [s + 600 for s in seeds]
-    for s in null_seeds:
+    for s in null_seeds if effects is None or "none" in effects else []:
         scenarios.append(("none", S.Scenario({}, s)))
     for k, (row, sc) in enumerate(scenarios):
         work = tmp / f"run{k}"
@@ -108,7 +113,8 @@ def table(rows: dict[str, dict[str, int]]) -> str:
     short = {"accumulator": "acc", "inertia": "inert", "friction": "fric",
              "thermal_drift": "therm", "field_lag": "lag", "remanence": "reman",
              "compliance": "compl", "sensor_delay": "delay", "backlash": "backl",
-             "cavitation": "cavit", "(none)": "none"}
+             "cavitation": "cavit", "asymmetry": "asym", "end_stop": "stop",
+             "stroke_friction": "sfric", "(none)": "none"}
     out = ["| hidden \\ named | runs | " + " | ".join(short[c] for c in cols) + " |",
            "|---|---|" + "---|" * len(cols)]
     for row, counts in rows.items():
@@ -124,6 +130,9 @@ def main() -> int:
     ap.add_argument("--skip-timing", action="store_true")
     ap.add_argument("--skip-table", action="store_true")
     ap.add_argument("--json", metavar="OUT", help="write every figure and run as JSON")
+    ap.add_argument("--effects", metavar="A,B",
+                    help="confusion rows to run (effect names, 'none' for the effect-free "
+                         "campaigns; default: every row)")
     args = ap.parse_args()
     doc: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as td:
@@ -144,7 +153,13 @@ def main() -> int:
         if not args.skip_table:
             seeds = list(range(args.first_seed, args.first_seed + args.seeds))
             print(f"confusion table: seeds {seeds} (effect-free: twice as many)")
-            c = confusion(seeds, tmp)
+            wanted = [e.strip() for e in args.effects.split(",")] if args.effects else None
+            unknown = sorted(set(wanted or []) - {*S.ALL_MAGNITUDES, "none"})
+            if unknown:
+                print(f"--effects: unknown row(s) {', '.join(unknown)} (expected some of "
+                      f"{', '.join([*S.ALL_MAGNITUDES, 'none'])})", file=sys.stderr)
+                return 2
+            c = confusion(seeds, tmp, wanted)
             doc["confusion"] = c
             print()
             print(table(c["rows"]))

@@ -56,6 +56,9 @@ PARAM_KEYS: dict[str, tuple[str, ...]] = {
     "sensor_delay": ("d", "tau"),        # s: pure delay, first-order low-pass time constant
     "backlash": ("b", "play"),           # m, total freeplay; 1: play operator, 0: rod creeps
     "cavitation": ("cap", "kappa", "side", "soft"),  # N, 1/m, +1 compression / -1 rebound, N
+    "asymmetry": ("ay", "ac", "a"),      # 1: yield, viscous, both parts x (1 + a sgn v)
+    "end_stop": ("kc", "kr", "xc", "xr", "w"),  # N/m per stop, contact points [m], onset [m]
+    "stroke_friction": ("F0", "F1", "F2", "vs"),  # N, N/m, N/m^2, m/s
 }
 
 CAVITATION_SOFTNESS_N = 20.0
@@ -120,6 +123,42 @@ def nvep_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:
     return (sve * Cve + svi * Cvi) * v, sve * Kve * x + Fc * np.tanh(v / (4.0 * ec))
 
 
+def asymmetry_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:
+    """``|Fc tanh(v / 4 eps_c)|`` and ``|viscous part|``: what ``asymmetry`` scales by a, b.
+
+    ``F + a |yield| + b |viscous|`` is the yield force x (1 + a) in compression and x (1 - a)
+    in rebound (and the viscous force likewise with b).
+    """
+    visc, _yld = nvep_parts(q, x, v)
+    return np.abs(q[3] * np.tanh(v / (4.0 * math.exp(q[6])))), np.abs(visc)
+
+
+def softplus(z: Array) -> Array:
+    """``log(1 + e^z)`` without overflow."""
+    return np.maximum(z, 0.0) + np.log1p(np.exp(-np.abs(z)))
+
+
+def end_stop_shapes(x: Array, xc: float, xr: float, w: float) -> tuple[Array, Array]:
+    """The compression and rebound stops' force per unit stiffness (smooth onset ``w``)."""
+    return w * softplus((x - xc) / w), -w * softplus((-x - xr) / w)
+
+
+def end_stop_force(eff: Effects, x: Array) -> Array:
+    """The end stops' force (the simulated rig's form, ``docs/physics.md``)."""
+    w = max(_get(eff, "end_stop", "w", 1e-3), 1e-6)
+    sc, sr = end_stop_shapes(x, _get(eff, "end_stop", "xc", 1.0), _get(eff, "end_stop", "xr", 1.0),
+                             w)
+    return _get(eff, "end_stop", "kc") * sc + _get(eff, "end_stop", "kr") * sr
+
+
+def stroke_friction_force(eff: Effects, x: Array, v: Array) -> Array:
+    """Friction varying along the stroke: ``(F0 + F1 x + F2 x^2) tanh(v / vs)``."""
+    vs = max(_get(eff, "stroke_friction", "vs", 1e-3), 1e-7)
+    amp = (_get(eff, "stroke_friction", "F0") + _get(eff, "stroke_friction", "F1") * x
+           + _get(eff, "stroke_friction", "F2") * x * x)
+    return amp * np.tanh(v / vs)
+
+
 def nvep_columns(q: Array, x: Array, v: Array) -> Array:
     """The linear NVEP columns (Kve, Cve, Cvi, Fc, offset) at the shape parameters of q."""
     vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
@@ -151,6 +190,8 @@ class View:
     side: float
     soft: float  # the cap's knee: smooth-minimum width [N]
     tau: float  # force low-pass time constant [s]
+    ay: float = 0.0  # asymmetry of the yield part
+    ac: float = 0.0  # asymmetry of the viscous part
 
 
 def _get(eff: Effects, name: str, key: str, default: float = 0.0) -> float:
@@ -255,6 +296,10 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
     if "friction" in eff:
         vs = max(_get(eff, "friction", "vs", 1e-3), 1e-7)
         add = add + _get(eff, "friction", "Fs") * np.tanh(v / vs)
+    if "end_stop" in eff:
+        add = add + end_stop_force(eff, x)
+    if "stroke_friction" in eff:
+        add = add + stroke_friction_force(eff, x, v)
     y = yF - add
     fit = contact
     cap_arr = None
@@ -273,15 +318,29 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
         alpha = _get(eff, "thermal_drift", "alpha")
     pick = idx if (full and idx is not None) else None
     return View(pick, np.ascontiguousarray(x), np.ascontiguousarray(v), a, y, add, fit, contact,
-                heat, beta, alpha, cap_arr, side_c, soft, tau)
+                heat, beta, alpha, cap_arr, side_c, soft, tau,
+                _get(eff, "asymmetry", "ay") + _get(eff, "asymmetry", "a"),
+                _get(eff, "asymmetry", "ac") + _get(eff, "asymmetry", "a"))
+
+
+def _maps(vw: View) -> bool:
+    """Whether the target depends on the NVEP coordinates (iterated to a fixed point)."""
+    return (vw.heat is not None and (vw.beta != 0.0 or vw.alpha != 0.0)) or vw.ay != 0.0 \
+        or vw.ac != 0.0
 
 
 def target(vw: View, q: Array) -> Array:
-    """The NVEP fit target: thermal multipliers undone at the current coordinates q."""
-    if vw.heat is None or (vw.beta == 0.0 and vw.alpha == 0.0):
+    """The NVEP fit target: thermal multipliers and asymmetry undone at the coordinates q."""
+    if not _maps(vw):
         return vw.y
-    visc, yld = nvep_parts(q, vw.x, vw.v)
-    return vw.y + vw.heat * (vw.beta * visc + vw.alpha * yld)
+    y = vw.y
+    if vw.heat is not None and (vw.beta != 0.0 or vw.alpha != 0.0):
+        visc, yld = nvep_parts(q, vw.x, vw.v)
+        y = y + vw.heat * (vw.beta * visc + vw.alpha * yld)
+    if vw.ay != 0.0 or vw.ac != 0.0:
+        ya, va = asymmetry_parts(q, vw.x, vw.v)
+        y = y - vw.ay * ya - vw.ac * va
+    return y
 
 
 def predict(case: Case, vw: View, q: Array) -> Array:
@@ -291,6 +350,9 @@ def predict(case: Case, vw: View, q: Array) -> Array:
         visc = visc * (1.0 - vw.beta * vw.heat)
         yld = yld * (1.0 - vw.alpha * vw.heat)
     damper = visc + yld
+    if vw.ay != 0.0 or vw.ac != 0.0:
+        ya, va = asymmetry_parts(q, vw.x, vw.v)
+        damper = damper + vw.ay * ya + vw.ac * va
     if vw.cap is not None:
         damper = vw.side * softmin(vw.side * damper, vw.cap, vw.soft)
     F = damper + vw.add + q[7]
@@ -351,7 +413,7 @@ def fit_nvep(
     if sel.sum() < 12:
         return q
     x, v = np.ascontiguousarray(vw.x[sel]), np.ascontiguousarray(vw.v[sel])
-    rounds = iters if vw.heat is not None else 1
+    rounds = iters if (vw.heat is not None or vw.ay != 0.0 or vw.ac != 0.0) else 1
     best_q, best_c = q, math.inf
     for r in range(max(1, rounds)):
         y = np.ascontiguousarray(target(vw, best_q if r else q)[sel])

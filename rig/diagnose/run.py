@@ -39,7 +39,8 @@ from rig.diagnose.select import (
 Array = np.ndarray
 
 EFFECT_NAMES = ("accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
-                "compliance", "sensor_delay", "backlash", "cavitation")
+                "compliance", "sensor_delay", "backlash", "cavitation", "asymmetry", "end_stop",
+                "stroke_friction")
 
 
 def _mean(xs: Sequence[float]) -> float | None:

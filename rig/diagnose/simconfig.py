@@ -86,6 +86,20 @@ def effects_from_sim(cfg: Any) -> dict[str, dict[str, float]]:
         out["friction"] = {"Fs": p.friction.force_N, "vs": p.friction.smoothing_mm_s * 1e-3}
     if p.compliance.enabled:
         out["compliance"] = {"c": 1.0 / (p.compliance.stiffness_N_mm * 1e3)}
+    if p.asymmetry.enabled:
+        out["asymmetry"] = {"ay": p.asymmetry.yield_asymmetry,
+                            "ac": p.asymmetry.damping_asymmetry, "a": 0.0}
+    es = p.end_stop
+    if es.enabled:
+        k = es.stiffness_N_mm * 1e3
+        out["end_stop"] = {"kc": k if es.ends != "rebound" else 0.0,
+                           "kr": k if es.ends != "compression" else 0.0,
+                           "xc": es.compression_mm * 1e-3, "xr": es.rebound_mm * 1e-3,
+                           "w": es.onset_mm * 1e-3}
+    sf = p.stroke_friction
+    if sf.enabled:
+        out["stroke_friction"] = {"F0": sf.force_N, "F1": sf.slope_N_mm * 1e3,
+                                  "F2": sf.curvature_N_mm2 * 1e6, "vs": sf.smoothing_mm_s * 1e-3}
     sd = p.sensor_delay
     if sd.enabled:
         if sd.mode == "delay":
@@ -221,10 +235,39 @@ def sim_tables(
                                        "cutoff_Hz": 1.0 / (2 * math.pi * sd["tau"])}
     if "backlash" in effects:
         t["plant.backlash"] = {"enabled": True, "gap_mm": effects["backlash"]["b"] * 1e3}
+    t.update(_stroke_tables(effects))
     if lag_ms is not None:
         t["plant.field_lag"] = {"enabled": True, "time_constant_ms": lag_ms}
     if remanence is not None:
         t["plant.remanence"] = {"enabled": True, "fraction": remanence}
+    return t
+
+
+def _stroke_tables(effects: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, Any]]:
+    """The sim config's tables of asymmetry, end stops and friction along the stroke."""
+    t: dict[str, dict[str, Any]] = {}
+    if "asymmetry" in effects:
+        a = effects["asymmetry"]
+        t["plant.asymmetry"] = {"enabled": True,
+                                "yield_asymmetry": a.get("ay", 0.0) + a.get("a", 0.0),
+                                "damping_asymmetry": a.get("ac", 0.0) + a.get("a", 0.0)}
+    if "end_stop" in effects:
+        e = effects["end_stop"]
+        kc, kr = e.get("kc", 0.0), e.get("kr", 0.0)
+        # the sim config has one stiffness: the stiffer stop's, the other end off unless both
+        both = kc > 0 and kr > 0
+        t["plant.end_stop"] = {
+            "enabled": True, "stiffness_N_mm": 0.5 * (kc + kr) * 1e-3 if both else
+            max(kc, kr) * 1e-3,
+            "compression_mm": e.get("xc", 1.0) * 1e3, "rebound_mm": e.get("xr", 1.0) * 1e3,
+            "onset_mm": e.get("w", 1e-3) * 1e3,
+            "ends": "both" if both else ("compression" if kc > 0 else "rebound")}
+    if "stroke_friction" in effects:
+        f = effects["stroke_friction"]
+        t["plant.stroke_friction"] = {"enabled": True, "force_N": max(f.get("F0", 0.0), 0.0),
+                                      "slope_N_mm": f.get("F1", 0.0) * 1e-3,
+                                      "curvature_N_mm2": f.get("F2", 0.0) * 1e-6,
+                                      "smoothing_mm_s": f.get("vs", 1e-3) * 1e3}
     return t
 
 

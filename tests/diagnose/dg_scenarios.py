@@ -37,6 +37,17 @@ MAGNITUDES: dict[str, dict[str, dict[str, Any]]] = {
     "cavitation": {"realistic": {}, "weak": {"__accumulator": {"pressure_bar": 21.5}}},
 }
 
+# the physics real dampers show (issue 12): realistic (the simulated rig's defaults) and weaker
+STROKE_MAGNITUDES: dict[str, dict[str, dict[str, Any]]] = {
+    "asymmetry": {"realistic": {},
+                  "weak": {"yield_asymmetry": 0.07, "damping_asymmetry": 0.07}},
+    "end_stop": {"realistic": {}, "weak": {"stiffness_N_mm": 50.0, "compression_mm": 23.5,
+                                           "rebound_mm": 23.5}},
+    "stroke_friction": {"realistic": {},
+                        "weak": {"force_N": 10.0, "slope_N_mm": 0.4, "curvature_N_mm2": 0.015}},
+}
+ALL_MAGNITUDES = {**MAGNITUDES, **STROKE_MAGNITUDES}
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -57,7 +68,7 @@ class Scenario:
 
 def single(effect: str, magnitude: str, seed: int) -> Scenario:
     """One effect at one magnitude."""
-    return Scenario({effect: dict(MAGNITUDES[effect][magnitude])}, seed,
+    return Scenario({effect: dict(ALL_MAGNITUDES[effect][magnitude])}, seed,
                     label=f"{effect} ({magnitude}, seed {seed})")
 
 
@@ -147,6 +158,19 @@ def truth(sc: Scenario) -> dict[str, dict[str, float]]:
         elif name == "cavitation":
             pv = cfg.cavitation.vapour_pressure_bar * 1e5
             out[name] = {"cap_N": (pabs - pv) * (PISTON_AREA - ROD_AREA)}
+        elif name == "asymmetry":
+            out[name] = {"yield_asymmetry": cfg.asymmetry.yield_asymmetry,
+                         "damping_asymmetry": cfg.asymmetry.damping_asymmetry}
+        elif name == "end_stop":
+            es = cfg.end_stop
+            out[name] = {"compression_stiffness_N_mm": es.stiffness_N_mm,
+                         "rebound_stiffness_N_mm": es.stiffness_N_mm,
+                         "compression_contact_mm": es.compression_mm,
+                         "rebound_contact_mm": es.rebound_mm}
+        elif name == "stroke_friction":
+            sf = cfg.stroke_friction
+            out[name] = {"force_mid_stroke_N": sf.force_N, "slope_N_mm": sf.slope_N_mm,
+                         "curvature_N_mm2": sf.curvature_N_mm2}
     return out
 
 
@@ -166,4 +190,8 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     # the unloaded rod creeps while the gap is open: the effective gap is longer or shorter
     "backlash": ("gap_mm", 0.6, 1.6),
     "cavitation": ("cap_N", 0.95, 1.05),
+    "asymmetry": ("yield_asymmetry", 0.85, 1.15),
+    # the contact point, the onset width and the stiffness trade off near the stroke ends
+    "end_stop": ("compression_stiffness_N_mm", 0.5, 1.5),
+    "stroke_friction": ("slope_N_mm", 0.8, 1.2),
 }

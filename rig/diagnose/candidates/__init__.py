@@ -7,6 +7,7 @@ effects accepted so far); :mod:`rig.diagnose.profile` holds the profile numerics
 * :mod:`~rig.diagnose.candidates.fitting`: closed-form quadratic forms and grids of refits;
 * :mod:`~rig.diagnose.candidates.linear`: inertia, gas spring, seal friction, heating;
 * :mod:`~rig.diagnose.candidates.grid`: force-channel lag, compliance, freeplay, cavitation;
+* :mod:`~rig.diagnose.candidates.stroke`: asymmetry, end stops, friction along the stroke;
 * :mod:`~rig.diagnose.candidates.between`: field lag, remanence, thermal drift between tests.
 """
 
@@ -30,16 +31,19 @@ from rig.diagnose.candidates.linear import (
     ThermalDrift,
     gas_from_spring,
 )
+from rig.diagnose.candidates.stroke import Asymmetry, EndStop, StrokeFriction
 
 #: the per-test candidates, in the order they are tried
 CANDIDATES: tuple[type[Candidate], ...] = (
-    Accumulator, Inertia, Friction, ThermalDrift, Compliance, SensorDelay, Backlash, Cavitation,
+    Accumulator, Inertia, Friction, StrokeFriction, ThermalDrift, Asymmetry, EndStop, Compliance,
+    SensorDelay, Backlash, Cavitation,
 )
 
 __all__ = [
     "BETWEEN_CANDIDATES",
     "CANDIDATES",
     "Accumulator",
+    "Asymmetry",
     "Backlash",
     "BetweenCandidate",
     "BetweenInput",
@@ -47,12 +51,14 @@ __all__ = [
     "Candidate",
     "Cavitation",
     "Compliance",
+    "EndStop",
     "FieldLag",
     "Friction",
     "Inertia",
     "Param",
     "Remanence",
     "SensorDelay",
+    "StrokeFriction",
     "ThermalDrift",
     "ThermalDriftBetween",
     "gas_from_spring",

@@ -100,7 +100,8 @@ def quad_forms_many(
 
 
 
-LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift")
+LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift", "asymmetry", "end_stop",
+                  "stroke_friction")
 
 
 def shift_regressors(
@@ -148,7 +149,44 @@ def shift_regressors(
         cols.append(-on_view(case, vw, case.heat, idx) * visc)
         lo.append(-b)
         hi.append(0.2 - b)
+    _stroke_shifts(effects, vw, q, keys, cols, lo, hi)
     return keys, cols, lo, hi
+
+
+def _stroke_shifts(
+    effects: Mapping[str, Mapping[str, float]], vw: M.View, q: Array,
+    keys: list[tuple[str, str]], cols: list[Array], lo: list[float], hi: list[float],
+) -> None:
+    """:func:`shift_regressors` of asymmetry, end stops and friction along the stroke."""
+    if "asymmetry" in effects:
+        a = effects["asymmetry"]
+        ya, va = M.asymmetry_parts(q, vw.x, vw.v)
+        for key, col in (("ay", ya), ("ac", va), ("a", ya + va)):
+            if a.get(key, 0.0) != 0.0:
+                keys.append(("asymmetry", key))
+                cols.append(col)
+                lo.append(-0.9 - a[key])
+                hi.append(0.9 - a[key])
+    if "end_stop" in effects:
+        e = effects["end_stop"]
+        sc, sr = M.end_stop_shapes(vw.x, e.get("xc", 1.0), e.get("xr", 1.0),
+                                   max(e.get("w", 1e-3), 1e-6))
+        for key, col in (("kc", sc), ("kr", sr)):
+            if e.get(key, 0.0) > 0.0:
+                keys.append(("end_stop", key))
+                cols.append(col)
+                lo.append(-e[key])
+                hi.append(1e8 - e[key])
+    if "stroke_friction" in effects:
+        f = effects["stroke_friction"]
+        sgn = np.tanh(vw.v / max(f.get("vs", 1e-3), 1e-7))
+        for key, col, bound in (("F0", sgn, 1e3), ("F1", vw.x * sgn, 1e5),
+                                ("F2", vw.x * vw.x * sgn, 1e8)):
+            if key == "F0" or f.get(key, 0.0) != 0.0:
+                keys.append(("stroke_friction", key))
+                cols.append(col)
+                lo.append(-bound - f.get(key, 0.0))
+                hi.append(bound - f.get(key, 0.0))
 
 
 def shift_forms(
