@@ -99,3 +99,36 @@ def test_waveform_blocks_pin_registers_and_refuse_a_table_beyond_the_buffer() ->
         waveform_blocks(xs, 1e-6, capacity=1024)
     with pytest.raises(LimitError, match="does not fit the register"):
         waveform_blocks(np.array([0.04]), 1e-6, capacity=10)
+
+
+@pytest.mark.parametrize("current_a", [0.0, 0.5])
+def test_a_10_s_random_record_of_the_plant_gives_its_nvep_parameters_within_5_percent(
+    current_a: float,
+) -> None:
+    """The physics plant follows a random program through its servo; the time-domain NVEP fit
+    of the record (x and F only, velocity differentiated) recovers all seven parameters.
+
+    Through the drivers (tests/engine/test_engine_programs.py, a 4 s record, the DAQ's noise
+    and quantisation) the pre-yield damping Cve at 0.5 A is the weak one; 10 s hold enough
+    samples below the yield velocity to pin it.
+    """
+    from rig.analysis.timedomain import fit_records, prepare_record
+    from rig.recording import Recording
+    from sequences.programs import Random
+    from sim.physics.plant import PhysicsPlant
+
+    plant = PhysicsPlant(seed=3)
+    plant.set_current(current_a)
+    plant.rest(1.0)
+    prog = Random.model_validate({"rms_mm": 3.0, "band_hz": 4.0, "duration_s": 10.0,
+                                  "seed": 11})
+    _, x = render(prog, 1000.0)
+    plant.set_program(x, 1000.0)
+    b = plant.run(plant.t + np.arange(1, 21_001) / 2000.0)
+    rec = Recording(source=f"random_{current_a}", t=b.t - b.t[0], x=b.x_m, F=b.F_N, I=b.I_A,
+                    metadata={"current_A": current_a})
+    fit = fit_records([prepare_record(rec)], "nvep").fit
+    truth = plant.damper_params(current_a, plant.config.damper.frequency_ref_Hz)
+    assert fit.converged and fit.force_error < 0.02
+    for key in ("Kve", "Cve", "Cvi", "Fc", "vy", "eps_y", "eps_c"):
+        assert fit.params[key] == pytest.approx(truth[key], rel=0.05), key
