@@ -407,15 +407,17 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
     else:
         scale_i = f"about {100 * i_share:.0f} % of it grows with the current"
     c_share = sum(energy[k] for k in keys if k.startswith(CAMPAIGN_PREFIX)) / e_all
+    grows = "stroke and the speed" if any(
+        "v" in k.split(" I")[0] for k in keys if k.startswith(CAMPAIGN_PREFIX)) else "stroke"
     if c_share > 0.8:
-        scale_f = ("it grows with the stroke and the speed (the same function of x and v in "
-                   "every test: largest in the tests of largest stroke and speed)")
+        scale_f = (f"it grows with the {grows} (the same function of x and v in every test: "
+                   f"largest in the tests of largest {grows})")
     elif c_share < 0.2:
         scale_f = ("the same force pattern over the cycle at every frequency and amplitude (it "
                    "follows each test's own stroke and peak speed)")
     else:
-        scale_f = (f"about {100 * c_share:.0f} % of it grows with the stroke and the speed, the "
-                   "rest follows each test's own stroke and peak speed")
+        scale_f = (f"about {100 * c_share:.0f} % of it grows with the {grows}, the rest "
+                   "follows each test's own stroke and peak speed")
     kin = []
     odd_v_even_x = cls.get("even in x and odd in v", 0.0)
     if odd_v_even_x > 0.3:
@@ -446,7 +448,11 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
         kin.append("sensor_delay / compliance (a force that turns with the loop, in phase "
                    "with x times the direction of motion)")
     terms = ", ".join(f"{params[k]:+.3g} N x {k}" for k in keys)
-    return (f"a force of {rms:.3g} N RMS ({peak:.3g} N peak) over the cycle, in "
+    at_i = f" at the campaign's mean current ({i_mean:.2g} A)" if any(
+        k.endswith(CURRENT_SUFFIX) for k in keys) else ""
+    of = (" (of the largest stroke and speed, for the @ terms)"
+          if any(k.startswith(CAMPAIGN_PREFIX) for k in keys) else "")
+    return (f"a force of {rms:.3g} N RMS ({peak:.3g} N peak) over one cycle{of}{at_i}, in "
             f"{', '.join(vars_)}; mostly {main} ({100 * cls[main]:.0f} % of its energy); "
             f"{'; '.join(where)}; {scale_i}; {scale_f}; it resembles "
             f"{' and '.join(kin) if kin else 'none of the named mechanisms'}. Terms: {terms} "

@@ -85,9 +85,12 @@ def _effects_table(effects: Sequence[dict[str, Any]]) -> list[str]:
     for e in effects:
         boot = e.get("evidence", {}).get("bootstrap", {}).get("interval_90", {})
         for k, v in e["parameters"].items():
-            iv = boot.get(k)
-            ivs = f"{iv[0]:.4g} to {iv[1]:.4g}" if iv is not None and len(iv) == 2 else "-"
-            lines.append(f"| {e['name']} | {k} | {_value(v)} | {ivs} |")
+            # a mapping of terms (the open-world term's terms_N): one row per term
+            rows = ([(f"{k}: {t}", tv, boot.get(t)) for t, tv in v.items()]
+                    if isinstance(v, dict) else [(k, v, boot.get(k))])
+            for name, val, iv in rows:
+                ivs = f"{iv[0]:.4g} to {iv[1]:.4g}" if iv is not None and len(iv) == 2 else "-"
+                lines.append(f"| {e['name']} | {name} | {_value(val)} | {ivs} |")
     lines += ["", "| effect | dBIC | effective samples | force error after | validation force "
               "error after | where it acts |", "|---|---|---|---|---|---|"]
     for e in effects:
@@ -97,7 +100,8 @@ def _effects_table(effects: Sequence[dict[str, Any]]) -> list[str]:
                      f"{ev.get('effective_samples', float('nan')):.0f} | "
                      f"{_pct(e.get('force_error'))} | {_pct(e.get('validation_force_error'))} | "
                      f"{where or '-'} |")
-    return [*lines, ""]
+    described = [f"* {e['name']}: {e['description']}" for e in effects if e.get("description")]
+    return [*lines, "", *([*described, ""] if described else [])]
 
 
 def _floor_line(part: dict[str, Any], label: str) -> str:
@@ -297,6 +301,8 @@ def table(d: Diagnosis) -> Sequence[str]:
     for e in d.effects:
         lines.append(f"+ {e['name']}: {_params(e['parameters'])}; force error "
                      f"{_pct(e['force_error'])}, validation {_pct(e['validation_force_error'])}")
+        if e.get("description"):
+            lines.append(f"  {e['description']}")
     if not d.effects:
         lines.append("no effect met every criterion")
     lines.append(f"final: force error {_pct(f['force_error'])}, validation "
