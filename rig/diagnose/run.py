@@ -137,6 +137,9 @@ def diagnose(
             "tests, and a term fitted to what is left could be that effect")})
     elif steady and not sel.steps:  # no named effect: a term of the cycle, if it repeats
         ow = openworld.try_unexplained(start, vstart, say, seed)
+        why = openworld.repeats(start.cases, start.residuals()) if ow is None else None
+        if why:
+            not_ident.append({"effect": openworld.NAME, "reason": why})
         if ow is not None and ow.accepted and ow.state is not None:
             ow.evidence["where"] = where(start, ow.state)
             sel.steps.append(ow)

@@ -74,8 +74,13 @@ def test_nothing_is_named_on_an_effect_free_campaign(
     assert doc["effects"] == []
     base = doc["baseline"]
     assert isinstance(base, dict)
-    # the baseline's residual is noise: what repeats is well below what does not
+    # the baseline's residual is noise: what repeats is well below what does not, and the
+    # report says that is why no open-world term was tried
     assert base["repeatable_force_error"] < 0.5 * base["non_repeatable_force_error"]
+    ni = doc["not_identifiable"]
+    assert isinstance(ni, list)
+    why = {n["effect"]: n["reason"] for n in ni}
+    assert "does not repeat" in why["unexplained"]
 
 
 def test_a_force_outside_the_library_is_reported_as_unexplained(
