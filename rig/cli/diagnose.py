@@ -33,7 +33,8 @@ def register(sub: Any) -> None:
         "diagnose", help="locate a model-recording mismatch, name the missing physics, model it",
         description="Fit the NVEP model per test (or compare with a simulation), locate the "
         "residual, and add rig and damper effects (accumulator, inertia, friction, "
-        "thermal_drift, field_lag, remanence, compliance, sensor_delay, backlash, cavitation) "
+        "thermal_drift, field_lag, remanence, compliance, sensor_delay, backlash, cavitation, "
+        "asymmetry, end_stop, stroke_friction) "
         "only where the evidence demands them. See docs/diagnose.md.",
     )
     p.add_argument("paths", nargs="+", metavar="PATH",

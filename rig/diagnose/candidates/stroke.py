@@ -160,6 +160,9 @@ class EndStop(Candidate):
     k = 4  # stiffness and contact point of each stop (the onset on a coarse grid)
     summary = "a stiff force engaging only near the stroke ends, in the tests that reach them"
 
+    def __init__(self) -> None:
+        self._centre: tuple[str, float, float, float] | None = None
+
     def profile(self, ctx: Context) -> Profile:
         """Exact quadratic profiles in the stiffnesses over a grid of contact points, onsets.
 
@@ -168,6 +171,10 @@ class EndStop(Candidate):
         rest: stiffer stops of the best geometry are tried with the NVEP refitted (restarts);
         where one fits better, the profile is taken again at the shapes it leads to.
         """
+        if self._centre is not None:
+            # a re-profile at the shapes the search led to (the evidence's refinement): its fine
+            # grid about the point found, without searching again
+            return self._profile(ctx, self._centre)
         prof = self._profile(ctx)
         ones = np.ones(len(ctx.cases))
         p = prof.params(prof.estimate())
@@ -202,8 +209,8 @@ class EndStop(Candidate):
         eff = ctx.with_effect(self.name, best)
         qn = [M.evaluate(c, eff, q).q for c, q in zip(ctx.cases, ctx.q, strict=True)]
         form = "both" if len(active) == 2 else ("compression" if active == ["kc"] else "rebound")
-        prof = self._profile(replace(ctx, q=qn),
-                             (form, best.get("xc", 1.0), best.get("xr", 1.0), best["w"]))
+        self._centre = (form, best.get("xc", 1.0), best.get("xr", 1.0), best["w"])
+        prof = self._profile(replace(ctx, q=qn), self._centre)
         prof.q_start = qn
         return prof
 
