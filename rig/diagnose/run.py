@@ -138,11 +138,14 @@ def diagnose(
     # ---- per-test effects
     sel: Selection = forward_select(start, vstart, say, seed, candidates=candidates) if steady \
         else Selection([], [start], [vstart], {}, {}, [])
-    if steady and not sel.steps and sel.blocked:
+    # a blocked end stop (one stroke) does not hold the term back: the term's description says
+    # when it resembles a stop, and the term is not a stop at a fixed rod position
+    masking = {k: v for k, v in sel.blocked.items() if k != "end_stop"}
+    if steady and not sel.steps and masking:
         # a candidate the data cannot reveal (one frequency: spring or mass) may be what is
         # left: an open-world term would name it under another name
         not_ident.append({"effect": openworld.NAME, "reason": (
-            "not tried: " + ", ".join(sorted(sel.blocked)) + " could not be tried on these "
+            "not tried: " + ", ".join(sorted(masking)) + " could not be tried on these "
             "tests, and a term fitted to what is left could be that effect")})
     elif steady and not sel.steps:  # no named effect: a term of the cycle, if it repeats
         ow = openworld.try_unexplained(start, vstart, say, seed)

@@ -125,6 +125,21 @@ def record(sc: Scenario, out: Path, validation: bool = False) -> Path:
     if validation:
         cfg = cfg.model_copy(update={"seed": sc.seed + 1000})
     record_campaign(campaign(sc, validation), cfg, out)
+    if "end_stop" in sc.effects and not validation:
+        # a stop is identifiable only beside tests that stop short of it: four tests at a
+        # shorter stroke, in the same folder (files s001_..., after the campaign's own)
+        short = campaign(sc).model_copy(update={
+            "name": "diagnose-identification-short", "amplitude_mm": 14.0,
+            "currents_A": [0.5, 1.0], "frequencies_Hz": [1.0, 3.0]})
+        tmp = out / "_short"
+        record_campaign(Campaign.model_validate(short.model_dump()),
+                        cfg.model_copy(update={"seed": sc.seed + 2000}), tmp)
+        for f in sorted(tmp.glob("*.csv")):
+            if f.name != "index.csv":
+                f.rename(out / f"s{f.name}")
+        for f in tmp.iterdir():
+            f.unlink()
+        tmp.rmdir()
     return out
 
 

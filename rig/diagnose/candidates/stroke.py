@@ -141,6 +141,10 @@ END_STOP_ONSETS = (0.015, 0.05)  # onset width / largest excursion
 END_STOP_K_MAX = 1.0e8  # N/m (100 kN/mm: a steel stop)
 
 
+#: the largest test stroke must exceed the smallest by this factor for a stop to be identifiable
+END_STOP_STROKES = 1.25
+
+
 class EndStop(Candidate):
     """Bump stops: ``kc w softplus((x - xc)/w) - kr w softplus((-x - xr)/w)``.
 
@@ -162,6 +166,20 @@ class EndStop(Candidate):
 
     def __init__(self) -> None:
         self._centre: tuple[str, float, float, float] | None = None
+
+    def blocked(self, ctx: Context) -> str | None:
+        """Every test at one stroke: a stop at a fixed rod position is not told apart.
+
+        A bump stop acts in the tests that reach it and not in those that do not; when every
+        test reaches the same excursion, whatever the model leaves at each stroke reversal (a
+        gas spring's curvature, a loose joint, a compliance) has the same footprint.
+        """
+        amps = [abs(c.amplitude_m) for c in ctx.cases if abs(c.amplitude_m) > 0]
+        if not amps or max(amps) < END_STOP_STROKES * min(amps):
+            return ("every test at one stroke: a stop at a fixed rod position and a force at "
+                    "every stroke reversal act alike; tests at two or more strokes (one short of "
+                    "the stop) tell them apart")
+        return None
 
     def profile(self, ctx: Context) -> Profile:
         """Exact quadratic profiles in the stiffnesses over a grid of contact points, onsets.
