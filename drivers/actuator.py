@@ -216,13 +216,7 @@ class ModbusActuator:
                              f"limits.max_stroke_mm = {self._limits.max_stroke_mm:g}")
 
     def _write_program_field(self, name: str, fld: RegisterField, words: list[int]) -> None:
-        what = f"writing program {name} (register {fld.address})"
-        if fld.words == 1:
-            self._call(what, lambda: self._c.write_register(fld.address, words[0],
-                                                            device_id=self._unit))
-        else:
-            self._call(what, lambda: self._c.write_registers(fld.address, words,
-                                                             device_id=self._unit))
+        self._write_field(f"program {name}", fld, words)
 
     def heartbeat(self) -> None:
         """Write a new value to the heartbeat register."""
@@ -353,6 +347,10 @@ class ModbusActuator:
         fld = self._field(name)
         if len(words) != fld.words:
             raise ProtocolError(self.name, f"{name!r} takes {fld.words} word(s)")
+        self._write_field(name, fld, words)
+
+    def _write_field(self, name: str, fld: RegisterField, words: list[int]) -> None:
+        """One register (function 6) or several (function 16), as the field's width says."""
         what = f"writing {name} (register {fld.address})"
         if fld.words == 1:
             self._call(what, lambda: self._c.write_register(fld.address, words[0],

@@ -395,16 +395,19 @@ def validation_message(source: str, err: ValidationError) -> str:
     return f"{source}: {'; '.join(problems[:3])}{more}"
 
 
+def _read_text(path: str | Path) -> str:
+    """The text of a TOML file; a missing or unreadable file is a :class:`ConfigError`."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot be read ({err})") from err
+
+
 def load_toml_model(path: str | Path, model: type[M]) -> M:
     """Read a TOML file into a pydantic model; every problem is a :class:`ConfigError`."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{source}: no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{source}: cannot be read ({err})") from err
-    return parse_toml_model(source, text, model)
+    return parse_toml_model(str(path), _read_text(path), model)
 
 
 def parse_toml_model(source: str, text: str, model: type[M]) -> M:
@@ -425,12 +428,7 @@ def load_campaign(path: str | Path) -> Campaign:
     The ``path`` of a ``file`` program is relative to the campaign file's folder.
     """
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{source}: no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{source}: cannot be read ({err})") from err
+    text = _read_text(path)
     try:
         data: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
