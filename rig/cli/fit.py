@@ -212,6 +212,7 @@ def _fit_all(ex: Executor[Any, Any], paths: list[str], models: tuple[str, ...], 
 
     kept: dict[int, Any] = {}
     kept_records: dict[int, dict[str, Any]] = {}
+    failed: dict[int, dict[str, str]] = {}  # in listing order at the end, as the serial run
     ship = not ex.local_files and not ex.sees(os.path.abspath(p) for p in paths)
 
     def tasks() -> Any:
@@ -246,7 +247,7 @@ def _fit_all(ex: Executor[Any, Any], paths: list[str], models: tuple[str, ...], 
         label = task.source.label
         if err is not None or res is None:
             reason = f"{type(err).__name__}: {err}"
-            out.failed.append({"source": label, "error": reason})
+            failed[task.index] = {"source": label, "error": reason}
             line = json.dumps({"source": label, "error": reason})
         elif res.skipped is not None:
             if res.explicit:
@@ -267,6 +268,7 @@ def _fit_all(ex: Executor[Any, Any], paths: list[str], models: tuple[str, ...], 
         bar.advance(Path(label).name)
     out.tests = [kept[k] for k in sorted(kept)]
     out.records = [kept_records[k] for k in sorted(kept_records)]
+    out.failed += [failed[k] for k in sorted(failed)]
 
 
 def analyse_paths(

@@ -203,7 +203,9 @@ def open_log(path: str | os.PathLike[str], recover: bool = True) -> LogReader:
             lock_fd = os.open(jpath, os.O_RDONLY)
         except OSError as err:
             raise LogError(f"{jpath}: cannot open the journal ({err.strerror})") from err
-        _lock(lock_fd, jpath, exclusive=True)
+        # shared: readers exclude a writer (it holds the lock exclusively), not each other; two
+        # workers of `rig fit --workers 2` reading two tests of one log at once both get in
+        _lock(lock_fd, jpath, exclusive=False)
         try:
             with os.fdopen(os.dup(lock_fd), "rb") as fh:
                 scan = _scan(fh, jpath)
