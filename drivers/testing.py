@@ -23,9 +23,26 @@ from collections import deque
 from collections.abc import Sequence
 from types import TracebackType
 
-__all__ = ["Exchange", "ScriptMismatch", "ScriptedTcpPeer", "ScriptedTransport"]
+__all__ = ["Exchange", "ScriptMismatch", "ScriptedTcpPeer", "ScriptedTransport", "crc_modbus",
+           "rtu"]
 
 Exchange = tuple[bytes | None, bytes | BaseException | None]
+
+
+def crc_modbus(data: bytes) -> bytes:
+    """The Modbus RTU CRC-16 of ``data``, low byte first (written out, independent of pymodbus)."""
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return bytes([crc & 0xFF, crc >> 8])
+
+
+def rtu(hexstr: str) -> bytes:
+    """An RTU frame from its hex body (``"01 03 00 00 00 0A"``), the CRC appended."""
+    body = bytes.fromhex(hexstr)
+    return body + crc_modbus(body)
 
 
 class ScriptMismatch(AssertionError):

@@ -14,25 +14,12 @@ import pytest
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 
 from drivers.actuator import ModbusActuator
-from drivers.testing import ScriptedTcpPeer, ScriptedTransport
+from drivers.testing import ScriptedTcpPeer, ScriptedTransport, rtu
 from rig.core.config import RigConfig, default_rig_config
 from rig.core.errors import DeviceFault, DeviceTimeout, LimitError, LinkError, ProtocolError
 
 pytestmark = pytest.mark.timeout(30)
 
-
-def crc_modbus(data: bytes) -> bytes:
-    crc = 0xFFFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return bytes([crc & 0xFF, crc >> 8])
-
-
-def rtu(hexstr: str) -> bytes:
-    body = bytes.fromhex(hexstr)
-    return body + crc_modbus(body)
 
 
 def test_crc_helper_matches_the_textbook_frame() -> None:

@@ -18,25 +18,12 @@ from drivers import cia402
 from drivers.actuator import ModbusActuator
 from drivers.cia402 import State, state_of
 from drivers.registers import decode, encode
-from drivers.testing import ScriptedTransport
+from drivers.testing import ScriptedTransport, rtu
 from rig.core.config import RigConfig, default_rig_config, dump_rig_config, parse_rig_config
 from rig.core.errors import ConfigError, DeviceFault, DeviceTimeout
 
 pytestmark = pytest.mark.timeout(30)
 
-
-def crc_modbus(data: bytes) -> bytes:
-    crc = 0xFFFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return bytes([crc & 0xFF, crc >> 8])
-
-
-def rtu(hexstr: str) -> bytes:
-    body = bytes.fromhex(hexstr)
-    return body + crc_modbus(body)
 
 
 def cia402_config() -> RigConfig:

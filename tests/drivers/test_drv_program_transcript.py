@@ -14,25 +14,12 @@ import pytest
 from pymodbus.client import ModbusSerialClient
 
 from drivers.actuator import ModbusActuator
-from drivers.testing import ScriptedTransport
+from drivers.testing import ScriptedTransport, rtu
 from rig.core.config import ProgramConfig, RegisterField, RigConfig, default_rig_config
 from rig.core.errors import LimitError, ProtocolError
 
 pytestmark = pytest.mark.timeout(30)
 
-
-def crc_modbus(data: bytes) -> bytes:
-    crc = 0xFFFF
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return bytes([crc & 0xFF, crc >> 8])
-
-
-def rtu(hexstr: str) -> bytes:
-    body = bytes.fromhex(hexstr)
-    return body + crc_modbus(body)
 
 
 def _with(cfg: RigConfig, program: ProgramConfig | None = None) -> RigConfig:
