@@ -21,9 +21,9 @@ from rig.analysis.validation import ValidationStudy
 from rig.analysis.validation import validation_study as predict_validation
 from rig.core.errors import InputError, RecordingError
 from rig.core.records import EventRecord
+from rig.inputs import file_kind, read_inputs
 from rig.log import ConfigSnapshot, TestView, open_log
 from rig.recording import Recording
-from rig.report.constants import Array
 
 
 @dataclass(frozen=True)
@@ -68,31 +68,6 @@ class DataSet:
     record: CampaignRecord | None = None
 
 
-def is_log(path: str | os.PathLike[str]) -> bool:
-    """Whether ``path`` is a campaign log (an HDF5 file) rather than recordings."""
-    import h5py
-
-    from rig.export import HDF5_FORMAT
-
-    p = Path(path)
-    if not p.is_file():
-        return False
-    if not h5py.is_hdf5(p):
-        # a file named like a log (*.h5) is read as one, so an empty or broken log says so
-        return p.suffix.lower() in (".h5", ".hdf5")
-    try:
-        with h5py.File(p, "r") as f:
-            return bool(f.attrs.get("format") != HDF5_FORMAT)  # an export is recordings
-    except OSError:
-        return True  # damaged: let the log reader say what is wrong
-
-
-def _finite_or_none(a: Array | None) -> Array | None:
-    if a is None or not np.any(np.isfinite(a)):
-        return None
-    return a
-
-
 def _logged(view: TestView) -> LoggedTest:
     raw = view.raw()
     temp = None
@@ -112,54 +87,54 @@ def _logged(view: TestView) -> LoggedTest:
     )
 
 
-def load_log(path: str | os.PathLike[str]) -> DataSet:
-    """The complete tests of a campaign log as recordings, plus the campaign record."""
-    from rig.export import recording_of
-
-    recs: list[Recording] = []
+def campaign_record(path: str | os.PathLike[str]) -> CampaignRecord:
+    """What a campaign log says about how its campaign went (its tests' samples not read)."""
     with open_log(path) as reader:
         reader.check_intact()
         views = reader.tests(include_incomplete=True)
         complete = [v for v in views if v.complete]
-        for k, v in enumerate(complete):
-            ex = recording_of(v, k + 1)
-            ch = ex.channels
-            recs.append(Recording(
-                source=f"{path}:{v.test_id}", t=ex.t, x=ch["x_m"], F=ch["F_N"],
-                I=_finite_or_none(ch.get("I_A")), T=_finite_or_none(ch.get("T_C")),
-                metadata=dict(ex.metadata), columns=("t_s", *ch),
-            ))
         events = list(reader.events())
         for v in [*views, *reader.attempts()]:
             events.extend(v.events())
-        record = CampaignRecord(
+        return CampaignRecord(
             path=str(path), config=reader.config,
             tests=tuple(_logged(v) for v in complete),
             incomplete=tuple(_logged(v) for v in [*(v for v in views if not v.complete),
                                                    *reader.attempts()]),
             events=tuple(sorted(events, key=lambda e: e.t_wall)),
         )
-    if not recs:
-        raise InputError(f"{path}: the campaign log holds no complete test")
-    return DataSet(str(path), "log", tuple(recs), (), record)
 
 
 def load_data(path: str | os.PathLike[str]) -> DataSet:
-    """Load a campaign log, a folder of recordings or one recording file.
+    """The recordings of a campaign log, an export, a folder or one recording file.
 
+    The recordings are read as ``rig fit`` and ``rig diagnose`` read them
+    (:func:`rig.inputs.read_inputs`); a campaign log named on its own adds its campaign record.
     Files of a folder that cannot be read are listed in ``unreadable``; a file named on its own
     that cannot be read is an error.
     """
     p = Path(path)
     if not p.exists():
         raise InputError(f"{path}: no such file or folder")
-    if is_log(p):
-        return load_log(p)
-    from rig.inputs import read_inputs
-
     inputs = read_inputs([p])
     bad = tuple((s["source"], s["reason"]) for s in inputs.skipped)
-    return DataSet(str(path), "recordings", tuple(inputs.recordings), bad)
+    if not _is_campaign_log(p):
+        return DataSet(str(path), "recordings", tuple(inputs.recordings), bad)
+    if not inputs.recordings:
+        raise InputError(f"{path}: the campaign log holds no complete test")
+    return DataSet(str(path), "log", tuple(inputs.recordings), bad, campaign_record(p))
+
+
+def _is_campaign_log(p: Path) -> bool:
+    """A file holding a campaign log (HDF5, and not an export of ``rig export``)."""
+    if not p.is_file() or file_kind(p) != "hdf5":
+        return False
+    import h5py
+
+    from rig.export import HDF5_FORMAT
+
+    with h5py.File(p, "r") as f:  # read_inputs has opened it already
+        return bool(f.attrs.get("format") != HDF5_FORMAT)
 
 
 def analyse_data(
