@@ -191,6 +191,9 @@ def _file_sources(path: Path, named: bool) -> list[Source]:
     kind = file_kind(path)
     if kind == "hdf5":
         return _hdf5_sources(path, named)
+    if path.suffix.lower() in (".h5", ".hdf5"):  # named as a log or export: say what is wrong
+        what = "empty" if path.stat().st_size == 0 else "no HDF5 signature"
+        raise RecordingError(str(path), f"not a readable HDF5 file ({what})")
     if kind == "binary":
         raise RecordingError(str(path), f"not a file rig reads (rig reads {FORMATS})")
     return [Source(str(path), str(path), "mat" if kind == "mat" else "csv",
