@@ -28,7 +28,7 @@ from typing import Any, Generic, TypeVar
 from rig.core.errors import InputError
 
 __all__ = ["DaskExecutor", "Executor", "PoolExecutor", "SerialExecutor", "WorkerDied",
-           "default_workers", "limit_blas_threads", "make_executor"]
+           "default_workers", "limit_blas_threads", "make_executor", "pool_workers"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -125,8 +125,10 @@ class SerialExecutor(Executor[T, R]):
                 yield item, res, None
 
 
-def _init_worker(threads: int) -> None:
+def _init_worker(threads: int, setup: Callable[..., None] | None, args: tuple[Any, ...]) -> None:
     limit_blas_threads(threads)
+    if setup is not None:
+        setup(*args)
 
 
 class PoolExecutor(Executor[T, R]):
@@ -138,16 +140,26 @@ class PoolExecutor(Executor[T, R]):
 
     name = "process pool"
 
-    def __init__(self, workers: int | None = None, retries: int = 2) -> None:
+    def __init__(self, workers: int | None = None, retries: int = 2,
+                 setup: Callable[..., None] | None = None, setup_args: tuple[Any, ...] = ()
+                 ) -> None:
+        """A pool of ``workers`` processes; ``setup(*setup_args)`` runs in each as it starts.
+
+        ``setup`` (a module-level function) is how a caller hands every worker, once, the data
+        its tasks share.
+        """
         super().__init__(workers or default_workers())
         self.retries = retries
+        self._setup = setup
+        self._setup_args = setup_args
         self._pool: ProcessPoolExecutor | None = None
 
     def _new_pool(self) -> ProcessPoolExecutor:
         import multiprocessing
 
         return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_init_worker, initargs=(BLAS_THREADS,))
+                                   initializer=_init_worker,
+                                   initargs=(BLAS_THREADS, self._setup, self._setup_args))
 
     def run(self, fn: Callable[[T], R], items: Iterable[T],
             ) -> Iterator[tuple[T, R | None, BaseException | None]]:
@@ -302,6 +314,19 @@ class DaskExecutor(Executor[T, R]):
 MIN_POOL_TESTS = 8
 
 
+def pool_workers(workers: int | None, tests: int | None = None) -> int:
+    """The local processes for ``--workers``, checked.
+
+    None: the cores this process may use, or 1 for fewer than :data:`MIN_POOL_TESTS` tests.
+    """
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers: expected a positive number of workers, got {workers}")
+    n = workers or default_workers()
+    if workers is None and tests is not None:
+        n = min(n, max(1, tests)) if tests >= MIN_POOL_TESTS else 1
+    return n
+
+
 def make_executor(workers: int | None = None, scheduler: str | None = None,
                   tests: int | None = None) -> Executor[Any, Any]:
     """The executor for ``--workers`` / ``--scheduler`` (``RIG_SCHEDULER`` when neither given).
@@ -309,15 +334,12 @@ def make_executor(workers: int | None = None, scheduler: str | None = None,
     ``tests`` is the number of tasks to come: with the default ``workers`` a handful of tests
     (fewer than :data:`MIN_POOL_TESTS`) runs serially; ``--workers N`` always gets its pool.
     """
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers: expected a positive number of workers, got {workers}")
+    pool_workers(workers, tests)  # checks --workers
     # an explicit --workers means this machine, whatever RIG_SCHEDULER says
     address = scheduler or (os.environ.get(SCHEDULER_ENV) if workers is None else None) or None
     if address:
         return DaskExecutor(address)
-    n = workers or default_workers()
-    if workers is None and tests is not None:
-        n = min(n, max(1, tests)) if tests >= MIN_POOL_TESTS else 1
+    n = pool_workers(workers, tests)
     if n == 1:
         return SerialExecutor()
     return PoolExecutor(n)

@@ -57,6 +57,10 @@ def register(sub: Any) -> None:
     p.add_argument("--write-sim", metavar="OUT", dest="write_sim",
                    help="write a sim config (TOML) with the fitted laws and the accepted effects")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes the per-test refits run on (default: the cores this "
+                        "process may use, from 8 tests on; 1: in this process); the report is "
+                        "the same whatever N")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress or table on the terminal")
     p.set_defaults(func=run)
@@ -152,9 +156,12 @@ def _run(args: argparse.Namespace) -> int:
 
     from rig.diagnose import report
     from rig.diagnose.cases import load_cases
+    from rig.diagnose.parallel import case_pool
     from rig.diagnose.run import diagnose
+    from rig.executor import pool_workers
 
     _check_outputs(args)
+    pool_workers(args.workers)  # a bad --workers is refused before anything is read
     against = None
     if args.against:
         from sim.config import load_sim_config
@@ -176,7 +183,11 @@ def _run(args: argparse.Namespace) -> int:
         val = load_cases(args.validate, skipped)
     say(f"read {len(cases)} tests" + (f" and {len(val)} validation tests" if val else "")
         + f" in {time.perf_counter() - t0:.1f} s")
-    d = diagnose(cases, val, against, args.against or "", args.seed, say)
+    workers = pool_workers(args.workers, len(cases) + len(val or []))
+    if workers > 1:
+        say(f"on {workers} worker processes")
+    with case_pool([*cases, *(val or [])], workers):
+        d = diagnose(cases, val, against, args.against or "", args.seed, say)
     d.skipped = skipped
     command = "rig diagnose " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \
         if len(sys.argv) > 2 and sys.argv[1] == "diagnose" else ""

@@ -36,6 +36,7 @@ from rig.diagnose import model as M
 from rig.diagnose.candidates import CANDIDATES, Candidate
 from rig.diagnose.cases import Case
 from rig.diagnose.locate import describe, locate
+from rig.diagnose.parallel import map_cases
 from rig.diagnose.profile import Context, Point, Profile, profile_indices
 
 Array = np.ndarray
@@ -88,21 +89,30 @@ class State:
         return np.array([effective_samples(r) for r in self.residuals()])
 
 
+def _refit_one(case: Case, effects: M.Effects, q: Array, start: Array | None) -> M.Evaluation:
+    ev = M.evaluate(case, effects, q)
+    if start is not None:
+        ev2 = M.evaluate(case, effects, start)
+        if ev2.cost < ev.cost:
+            ev = ev2
+    return ev
+
+
 def refit(state: State, effects: dict[str, dict[str, float]],
           starts: Sequence[Array] | None = None) -> State:
     """The same tests under other effects (per-test NVEP refitted, warm-started).
 
     With ``starts`` each test is also refitted from those coordinates and the lower cost kept.
     """
-    evals = []
-    for i, (c, e) in enumerate(zip(state.cases, state.evals, strict=True)):
-        ev = M.evaluate(c, effects, e.q)
-        if starts is not None:
-            ev2 = M.evaluate(c, effects, starts[i])
-            if ev2.cost < ev.cost:
-                ev = ev2
-        evals.append(ev)
+    st = list(starts) if starts is not None else [None] * len(state.cases)
+    evals = map_cases(_refit_one, state.cases,
+                      [(effects, e.q, s0) for e, s0 in zip(state.evals, st, strict=True)])
     return State(state.cases, {k: dict(v) for k, v in effects.items()}, evals)
+
+
+def _cost(case: Case, effects: M.Effects, q: Array, idx: Array | None, iters: int,
+          restart: bool) -> float:
+    return M.evaluate(case, effects, q, idx, iters=iters, restart=restart).cost
 
 
 def null_costs(state: State, new: State) -> Array:
@@ -111,16 +121,19 @@ def null_costs(state: State, new: State) -> Array:
     A candidate's refit may land a test's NVEP in a better basin than the current model's fit
     found; that gain belongs to the current model, not to the candidate effect.
     """
-    out = state.costs.copy()
-    for i, (c, e) in enumerate(zip(state.cases, new.evals, strict=True)):
-        out[i] = min(out[i], M.evaluate(c, state.effects, e.q, restart=False).cost)
-    return out
+    again = map_cases(_cost, state.cases, [(state.effects, e.q, None, 2, False)
+                                           for e in new.evals])
+    return np.array([min(a, float(b)) for a, b in zip(state.costs, again, strict=True)])
+
+
+def _baseline_one(case: Case) -> M.Evaluation:
+    return M.evaluate(case, {}, case.q0)
 
 
 def baseline(cases: Sequence[Case]) -> State:
     """The NVEP fitted per test, no effects."""
     cs = list(cases)
-    return State(cs, {}, [M.evaluate(c, {}, c.q0) for c in cs])
+    return State(cs, {}, map_cases(_baseline_one, cs, [()] * len(cs)))
 
 
 def distinct_frequencies(cases: Sequence[Case], tol: float = 0.02) -> int:
@@ -138,8 +151,9 @@ def distinct_frequencies(cases: Sequence[Case], tol: float = 0.02) -> int:
 def context(state: State, log: Callable[[str], None]) -> Context:
     """The candidates' view of the current model (profile samples, null costs, n_eff)."""
     idx = [profile_indices(c) for c in state.cases]
-    null = np.array([M.evaluate(c, state.effects, e.q, i, iters=1).cost
-                     for c, e, i in zip(state.cases, state.evals, idx, strict=True)])
+    null = np.array(map_cases(_cost, state.cases, [(state.effects, e.q, i, 1, True)
+                                                   for e, i in zip(state.evals, idx,
+                                                                   strict=True)]))
     return Context(
         cases=state.cases, effects={k: dict(v) for k, v in state.effects.items()},
         q=[e.q for e in state.evals], idx=idx, null=null, neff=state.neff(),

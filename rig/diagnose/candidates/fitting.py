@@ -18,6 +18,7 @@ import numpy as np
 
 from rig.diagnose import model as M
 from rig.diagnose.cases import Case
+from rig.diagnose.parallel import map_cases
 from rig.diagnose.profile import (
     Array,
     Context,
@@ -224,32 +225,65 @@ def grid_profile(
     :class:`GridProfile`).
     """
     n, m = len(ctx.cases), len(points)
-    C = np.zeros((n, m))
+    effs = [ctx.with_effect(name, p) for p in points]
     lin = [e for e in LINEAR_EFFECTS if e in ctx.effects]
+    args = [(q, idx, effs, [skip is not None and skip(t, p) for p in points], ctx.null[t],
+             restart, bool(lin))
+            for t, (q, idx) in enumerate(zip(ctx.q, ctx.idx, strict=True))]
+    rows = map_cases(_grid_row, ctx.cases, args)
+    C = np.array([r[0] for r in rows]).reshape(n, m)
+    last = next((r for r in reversed(rows) if r[1]), None)  # the bounds of the last point tried
+    if not lin or last is None:
+        return GridProfile(list(points), C)
+    keys, k = last[1], len(last[1])
+    G = np.array([r[2] if r[1] else np.zeros((m, k)) for r in rows])
+    HH = np.array([r[3] if r[1] else np.zeros((m, k, k)) for r in rows])
+    lo, hi = last[4]
+    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi))
+
+
+def _grid_row(
+    case: Case, q: Array, idx: Array, effs: Sequence[M.Effects], skips: Sequence[bool],
+    null: float, restart: bool, lin: bool,
+) -> tuple[Array, tuple[tuple[str, str], ...], Array | None, Array | None,
+           tuple[list[float], list[float]]]:
+    """One test's row of a grid profile: the points in order, each warm-started from the last.
+
+    Returns the costs, and with linear effects in the model the keys, gradients and Hessians
+    of their shift's quadratic forms (zero at skipped points) and the keys' bounds.
+    """
+    m = len(effs)
+    C = np.zeros(m)
     G = HH = None
-    keys: list[tuple[str, str]] = []
+    keys: tuple[tuple[str, str], ...] = ()
     lo: list[float] = []
     hi: list[float] = []
-    for t, (case, q, idx) in enumerate(zip(ctx.cases, ctx.q, ctx.idx, strict=True)):
-        qs = q
-        for j, p in enumerate(points):
-            eff = ctx.with_effect(name, p)
-            if skip is not None and skip(t, p):
-                C[t, j] = ctx.null[t]
-                continue
-            ev = M.evaluate(case, eff, qs, idx, iters=1, restart=restart)
-            C[t, j] = ev.cost
-            qs = ev.q
-            if lin:
-                keys, g, H, lo, hi = shift_forms(eff, case, ev.q, idx)
-                if G is None or HH is None:
-                    G = np.zeros((n, m, len(keys)))
-                    HH = np.zeros((n, m, len(keys), len(keys)))
-                G[t, j] = g
-                HH[t, j] = H
-    if G is None or not keys:
-        return GridProfile(list(points), C)
-    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi))
+    qs = q
+    for j, eff in enumerate(effs):
+        if skips[j]:
+            C[j] = null
+            continue
+        ev = M.evaluate(case, eff, qs, idx, iters=1, restart=restart)
+        C[j] = ev.cost
+        qs = ev.q
+        if lin:
+            kk, g, H, lo, hi = shift_forms(eff, case, ev.q, idx)
+            keys = tuple(kk)
+            if G is None or HH is None:
+                G = np.zeros((m, len(kk)))
+                HH = np.zeros((m, len(kk), len(kk)))
+            G[j] = g
+            HH[j] = H
+    return C, keys, G, HH, (list(lo), list(hi))
+
+
+def _refit_q(case: Case, eff: M.Effects, q: Array) -> Array:
+    return M.evaluate(case, eff, q).q
+
+
+def refit_q(ctx: Context, eff: M.Effects) -> list[Array]:
+    """Every test's NVEP refitted under ``eff`` (on every sample), from the context's."""
+    return map_cases(_refit_q, ctx.cases, [(eff, q) for q in ctx.q])
 
 
 def refine_grid(

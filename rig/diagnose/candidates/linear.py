@@ -22,6 +22,7 @@ from rig.diagnose.candidates.fitting import (
     on_view,
     quad_forms,
     quad_forms_many,
+    refit_q,
 )
 from rig.diagnose.cases import Case
 from rig.diagnose.profile import Array, Context, Option, Profile, QuadProfile, log_score
@@ -106,7 +107,7 @@ class Accumulator(Candidate):
             jb = gp.best(ctx.null, ones, ctx.neff)[0]
             if jb > 0:
                 eff = ctx.with_effect(self.name, trial[jb])
-                qn = [M.evaluate(c, eff, q).q for c, q in zip(ctx.cases, ctx.q, strict=True)]
+                qn = refit_q(ctx, eff)
                 ctx = Context(ctx.cases, ctx.effects, qn, ctx.idx, ctx.null, ctx.neff,
                               ctx.n_sub, ctx.null_full, ctx.frequencies, ctx.log)
                 opts = self._options(ctx, pts)

@@ -30,6 +30,7 @@ from rig.diagnose.candidates.fitting import (
     linear_profile,
     pattern_search,
     quad_forms_many,
+    refit_q,
 )
 from rig.diagnose.cases import Case
 from rig.diagnose.profile import (
@@ -225,7 +226,7 @@ class EndStop(Candidate):
         jb = gp.best(ctx.null, ones, ctx.neff)[0]
         best = gp.points[jb]
         eff = ctx.with_effect(self.name, best)
-        qn = [M.evaluate(c, eff, q).q for c, q in zip(ctx.cases, ctx.q, strict=True)]
+        qn = refit_q(ctx, eff)
         form = "both" if len(active) == 2 else ("compression" if active == ["kc"] else "rebound")
         self._centre = (form, best.get("xc", 1.0), best.get("xr", 1.0), best["w"])
         prof = self._profile(replace(ctx, q=qn), self._centre)
