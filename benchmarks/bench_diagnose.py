@@ -7,7 +7,9 @@
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
 delay hidden (1 ms), then read and diagnosed (baseline NVEP per test, every candidate, the
 evidence). Printed against the target of the issue (60 s) and against ``rig fit``'s NVEP fits
-of the same recordings (the baseline the diagnosis starts from), with the ratios.
+of the same recordings (the baseline the diagnosis starts from), with the ratios. Then the same
+diagnosis on a pool of two worker processes (``rig diagnose --workers 2``): its time, the
+speed-up, and whether its report is the serial one apart from timings (exit 1 if not).
 
 **Confusion table.** Every effect hidden in turn, at the simulated rig's default magnitude and
 at a weaker one, over ``--seeds`` seeds, plus effect-free campaigns (twice as many seeds), on
@@ -34,6 +36,8 @@ import dg_scenarios as S  # noqa: E402
 
 from rig.analysis.pipeline import analyse_recording  # noqa: E402
 from rig.diagnose.cases import load_cases  # noqa: E402
+from rig.diagnose.parallel import case_pool  # noqa: E402
+from rig.diagnose.report import json_text  # noqa: E402
 from rig.diagnose.run import EFFECT_NAMES, diagnose  # noqa: E402
 from rig.recording import read_recordings  # noqa: E402
 from sequences.campaign import load_campaign  # noqa: E402
@@ -42,6 +46,7 @@ from sim.physics.config import PlantConfig  # noqa: E402
 from sim.record import record_campaign  # noqa: E402
 
 TARGET_S = 60.0
+WORKERS = 2  # the pool of the timing's second run (rig diagnose --workers 2)
 
 
 def timing(tmp: Path) -> dict[str, Any]:
@@ -66,12 +71,35 @@ def timing(tmp: Path) -> dict[str, Any]:
     t_load = time.perf_counter() - t0
     d = diagnose(cases)
     t_total = time.perf_counter() - t0
+    # the same diagnosis on a pool (rig diagnose --workers 2): the pool starts while the tests
+    # are read, as in rig diagnose
+    t0 = time.perf_counter()
+    with case_pool(WORKERS) as pool:
+        pooled_cases = load_cases([out])
+        pool.give(pooled_cases)
+        dp = diagnose(pooled_cases)
+    t_pool = time.perf_counter() - t0
+    same = _same(dp, d)
     return {"tests": len(cases), "samples": int(sum(c.n for c in cases)),
             "rig_fit_s": t_fit, "load_and_baseline_s": t_load, "diagnose_total_s": t_total,
+            "diagnose_pool_s": t_pool, "pool_workers": WORKERS, "pool_same_report": same,
             "named": [e["name"] for e in d.effects],
             "parameters": [e["parameters"] for e in d.effects],
             "force_error_before": d.baseline["force_error"],
             "force_error_after": d.final["force_error"]}
+
+
+def _no_timing(doc: Any) -> Any:
+    if isinstance(doc, dict):
+        return {k: _no_timing(v) for k, v in doc.items() if k != "time_s"}
+    if isinstance(doc, list):
+        return [_no_timing(v) for v in doc]
+    return doc
+
+
+def _same(a: Any, b: Any) -> bool:
+    """The two diagnoses' JSON reports are the same apart from timings."""
+    return bool(_no_timing(json.loads(json_text(a))) == _no_timing(json.loads(json_text(b))))
 
 
 def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> dict[str, Any]:
@@ -159,6 +187,10 @@ def main() -> int:
             print(f"  rig diagnose, total                    {t['diagnose_total_s']:7.1f} s   "
                   f"target {TARGET_S:.0f} s   ratio {t['diagnose_total_s'] / TARGET_S:.2f}   "
                   f"vs rig fit {t['diagnose_total_s'] / t['rig_fit_s']:.1f}x")
+            print(f"  rig diagnose --workers {t['pool_workers']}, total         "
+                  f"{t['diagnose_pool_s']:7.1f} s   speed-up "
+                  f"{t['diagnose_total_s'] / t['diagnose_pool_s']:.2f}x   same report: "
+                  f"{t['pool_same_report']}")
             print(f"  named {t['named']} {t['parameters']}; force error "
                   f"{100 * t['force_error_before']:.2f} % -> {100 * t['force_error_after']:.2f} %")
         if not args.skip_table:
@@ -176,6 +208,9 @@ def main() -> int:
             print(table(c["rows"]))
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    if "timing" in doc and not doc["timing"]["pool_same_report"]:
+        print("MISSED: the report on the pool differs from the serial one")
+        return 1
     if "timing" in doc and not doc["timing"]["diagnose_total_s"] <= TARGET_S:
         print(f"MISSED the target: rig diagnose {doc['timing']['diagnose_total_s']:.1f} s > "
               f"{TARGET_S:.0f} s")

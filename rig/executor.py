@@ -131,6 +131,10 @@ def _init_worker(threads: int, setup: Callable[..., None] | None, args: tuple[An
         setup(*args)
 
 
+def _nothing() -> None:
+    pass
+
+
 class PoolExecutor(Executor[T, R]):
     """A local pool of spawned processes (``--workers N``).
 
@@ -211,6 +215,12 @@ class PoolExecutor(Executor[T, R]):
                     retry.append((item, tries + 1 if tries < self.retries else tries))
                 pending.clear()
                 self._restart()
+
+    def start(self) -> None:
+        """Start the worker processes now (they run ``setup`` while the caller goes on)."""
+        self._pool = self._pool or self._new_pool()
+        for _ in range(self.workers):  # a pool of spawned processes starts them on demand
+            self._pool.submit(_nothing)
 
     def _restart(self) -> None:
         if self._pool is not None:

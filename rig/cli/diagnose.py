@@ -136,6 +136,17 @@ def select_cases(
     return ident, (val if held else None)
 
 
+def _count(paths: Sequence[str], validate: Sequence[str] | None) -> int | None:
+    """How many recordings the PATHs name (listed, not read), or None if they cannot be."""
+    from rig.core.errors import RecordingError
+    from rig.inputs import Source, iter_sources
+
+    try:
+        return sum(isinstance(s, Source) for s in iter_sources([*paths, *(validate or [])]))
+    except RecordingError:
+        return None  # reading them says what is wrong
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of ``rig diagnose``: with one BLAS thread, as ``rig fit`` runs its fits.
 
@@ -161,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
     from rig.executor import pool_workers
 
     _check_outputs(args)
-    pool_workers(args.workers)  # a bad --workers is refused before anything is read
+    workers = pool_workers(args.workers, _count(args.paths, args.validate))
     against = None
     if args.against:
         from sim.config import load_sim_config
@@ -174,19 +185,19 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--hold-out and --validate: give one (--hold-out takes the validation "
                          "tests out of PATH)")
     val: list[Case] | None
-    if args.select is not None or args.hold_out is not None:
-        cases, val = select_cases(args.paths, args.select, args.hold_out, skipped)
-    else:
-        cases = load_cases(args.paths, skipped)
-        val = None
-    if args.validate:
-        val = load_cases(args.validate, skipped)
-    say(f"read {len(cases)} tests" + (f" and {len(val)} validation tests" if val else "")
-        + f" in {time.perf_counter() - t0:.1f} s")
-    workers = pool_workers(args.workers, len(cases) + len(val or []))
-    if workers > 1:
-        say(f"on {workers} worker processes")
-    with case_pool([*cases, *(val or [])], workers):
+    # the workers start now and import the diagnosis while the tests are read
+    with case_pool(workers) as pool:
+        if args.select is not None or args.hold_out is not None:
+            cases, val = select_cases(args.paths, args.select, args.hold_out, skipped)
+        else:
+            cases = load_cases(args.paths, skipped)
+            val = None
+        if args.validate:
+            val = load_cases(args.validate, skipped)
+        say(f"read {len(cases)} tests" + (f" and {len(val)} validation tests" if val else "")
+            + f" in {time.perf_counter() - t0:.1f} s"
+            + (f"; diagnosing on {workers} worker processes" if workers > 1 else ""))
+        pool.give([*cases, *(val or [])])
         d = diagnose(cases, val, against, args.against or "", args.seed, say)
     d.skipped = skipped
     command = "rig diagnose " + " ".join(shlex.quote(a) for a in sys.argv[2:]) \

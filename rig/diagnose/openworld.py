@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -80,6 +81,12 @@ def columns(case: Case, keys: Sequence[str], x: Array, v: Array,
     """The library columns ``keys`` on samples (x, v) of ``case`` (N per newton coefficient)."""
     return term_columns(keys, x, v, float(case.current_a or 0.0), case.amplitude_m,
                         case.frequency_hz, refs)
+
+
+def view_columns(case: Case, vw: M.View, q: Array, idx: Array, keys: Sequence[str],
+                 refs: Mapping[str, float]) -> Array:
+    """:func:`columns` on a view's samples: the term's regressor (see rig.diagnose.parallel)."""
+    return columns(case, keys, vw.x, vw.v, refs)
 
 
 def force(case: Case, params: Mapping[str, float], x: Array, v: Array, a: Array) -> Array:
@@ -133,8 +140,8 @@ class Unexplained(Candidate):
     def _forms(self, ctx: Context, keys: tuple[str, ...]) -> QuadProfile:
         big = np.full(len(keys), np.inf)
         refs = self.refs
-        return quad_forms(ctx, lambda c, vw, q, i: columns(c, keys, vw.x, vw.v, refs), keys,
-                           -big, big, dict(refs))
+        return quad_forms(ctx, partial(view_columns, keys=keys, refs=refs), keys,
+                          -big, big, dict(refs))
 
     def _select(self, ctx: Context, seed: int = 0) -> tuple[str, ...]:
         """Greedy forward selection, then the terms the tests do not agree on are dropped."""

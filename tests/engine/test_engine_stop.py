@@ -92,7 +92,8 @@ def test_device_fault_mid_test_keeps_what_was_recorded(tmp_path: Path) -> None:
     s = run.summary
     assert s.outcome == "stopped"
     (ev,) = s.trips
-    assert ev.kind == "fault" and ev.data["code"] == 2 and ev.test_id == camp.tests()[1].test_id
+    assert ev.kind == "fault" and ev.data["code"] == 2, (ev.kind, ev.message, ev.data)
+    assert ev.test_id == camp.tests()[1].test_id
     assert run.state.safe and run.state.drive_fault_code == 2
     with open_log(run.log_path) as r:
         assert r.completed_ids() == (camp.tests()[0].test_id,)

@@ -65,40 +65,50 @@ def quad_forms_many(
     lower: Array, upper: Array, fixed: Sequence[dict[str, float]],
 ) -> list[QuadProfile]:
     """:func:`_quad_forms` for several regressors of the same keys (one projection per test)."""
-    n, k, m = len(ctx.cases), len(keys), len(regressors)
-    c0 = np.zeros(n)
-    g = np.zeros((m, n, k))
-    H = np.zeros((m, n, k, k))
-    for t, (case, q) in enumerate(zip(ctx.cases, ctx.q, strict=True)):
-        idx = np.arange(case.n)
-        vw = M.view(case, ctx.effects, None, q)
-        rows = np.ones(len(vw.x), dtype=bool)
-        if vw.pick is not None:
-            rows[:] = False
-            rows[vw.pick] = True
-        if vw.fit is not None:
-            rows &= vw.fit
-        if rows.sum() < 12:
-            c0[t] = ctx.null_full[t]
-            continue
-        r_all = case.F - M.predict(case, vw, q)
-        other = np.ones(len(vw.x), dtype=bool) if vw.pick is None else np.isin(
-            np.arange(len(vw.x)), vw.pick)
-        other &= ~rows
-        y = M.target(vw, q)[rows]
-        A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
-        Q, _ = np.linalg.qr(A)
-        yp = y - Q @ (Q.T @ y)
-        c0[t] = float(yp @ yp) + float(r_all[other] @ r_all[other])
-        for j, regress in enumerate(regressors):
-            Z = regress(case, vw, q, idx)[rows]
-            Zp = Z - Q @ (Q.T @ Z)
-            g[j, t] = Zp.T @ yp
-            H[j, t] = Zp.T @ Zp
+    k, m = len(keys), len(regressors)
+    rows = map_cases(_quad_row, ctx.cases,
+                     [(q, ctx.effects, float(nf), tuple(regressors), k)
+                      for q, nf in zip(ctx.q, ctx.null_full, strict=True)])
+    c0 = np.array([r[0] for r in rows])
+    g = np.stack([r[1] for r in rows], axis=1)  # (m, n, k)
+    H = np.stack([r[2] for r in rows], axis=1)  # (m, n, k, k)
     return [QuadProfile(keys, c0.copy(), g[j], H[j], lower, upper, dict(fixed[j]))
             for j in range(m)]
 
 
+def _quad_row(
+    case: Case, q: Array, effects: M.Effects, null_full: float,
+    regressors: Sequence[Regressor], k: int,
+) -> tuple[float, Array, Array]:
+    """One test's null cost and, per regressor, Z'r and Z'Z with the NVEP columns projected out."""
+    m = len(regressors)
+    g = np.zeros((m, k))
+    H = np.zeros((m, k, k))
+    idx = np.arange(case.n)
+    vw = M.view(case, effects, None, q)
+    rows = np.ones(len(vw.x), dtype=bool)
+    if vw.pick is not None:
+        rows[:] = False
+        rows[vw.pick] = True
+    if vw.fit is not None:
+        rows &= vw.fit
+    if rows.sum() < 12:
+        return null_full, g, H
+    r_all = case.F - M.predict(case, vw, q)
+    other = np.ones(len(vw.x), dtype=bool) if vw.pick is None else np.isin(
+        np.arange(len(vw.x)), vw.pick)
+    other &= ~rows
+    y = M.target(vw, q)[rows]
+    A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
+    Q, _ = np.linalg.qr(A)
+    yp = y - Q @ (Q.T @ y)
+    c0 = float(yp @ yp) + float(r_all[other] @ r_all[other])
+    for j, regress in enumerate(regressors):
+        Z = regress(case, vw, q, idx)[rows]
+        Zp = Z - Q @ (Q.T @ Z)
+        g[j] = Zp.T @ yp
+        H[j] = Zp.T @ Zp
+    return c0, g, H
 
 
 LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift", "asymmetry", "end_stop",

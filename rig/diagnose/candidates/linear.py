@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,28 @@ from rig.diagnose.candidates.fitting import (
 from rig.diagnose.cases import Case
 from rig.diagnose.profile import Array, Context, Option, Profile, QuadProfile, log_score
 
+
+# the regressors of the linear candidates: module-level, so that a worker process of
+# ``rig diagnose --workers`` can be sent them (functools.partial binds their parameters)
+def acceleration_column(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
+    """The rod's acceleration (a moving mass)."""
+    return vw.a[:, None]
+
+
+def gas_column(case: Case, vw: M.View, q: Array, idx: Array, kappa: float, n: float) -> Array:
+    """The gas spring's shape at polytropic index ``n`` and volume ratio ``kappa``."""
+    return M.gas_shape(vw.x, kappa, n)[:, None]
+
+
+def reversal_column(case: Case, vw: M.View, q: Array, idx: Array, vs: float) -> Array:
+    """A step at every velocity reversal, smoothed over ``vs``."""
+    return np.tanh(vw.v / vs)[:, None]
+
+
+def heating_column(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
+    """The viscous force thinned by the within-test heating."""
+    visc, _yld = M.nvep_parts(q, vw.x, vw.v)
+    return (-on_view(case, vw, case.heat, idx) * visc)[:, None]
 
 class Inertia(Candidate):
     """Moving mass between the load cell and the piston: ``F += m a``."""
@@ -48,8 +71,7 @@ class Inertia(Candidate):
 
     def profile(self, ctx: Context) -> Profile:
         """Exact quadratic profile in m."""
-        qp = quad_forms(ctx, lambda c, vw, q, i: vw.a[:, None], ("m",), np.array([0.0]),
-                         np.array([50.0]))
+        qp = quad_forms(ctx, acceleration_column, ("m",), np.array([0.0]), np.array([50.0]))
         return linear_profile(ctx, [qp], ["mass"])
 
 
@@ -130,13 +152,7 @@ class Accumulator(Candidate):
 
     @staticmethod
     def _options(ctx: Context, pts: Sequence[tuple[float, float]]) -> list[QuadProfile]:
-        regs: list[Regressor] = []
-        for nn, kp in pts:
-            def z(c: Case, vw: M.View, q: Array, i: Array, nn: float = nn, kp: float = kp
-                  ) -> Array:
-                return M.gas_shape(vw.x, kp, nn)[:, None]
-
-            regs.append(z)
+        regs: list[Regressor] = [partial(gas_column, kappa=kp, n=nn) for nn, kp in pts]
         return quad_forms_many(ctx, regs, ("k",), np.array([0.0]), np.array([1.0e6]),
                                 [{"kappa": kp, "n": nn, "k2": 0.0} for nn, kp in pts])
 
@@ -231,11 +247,8 @@ class Friction(Candidate):
         """A quadratic profile in Fs for each smoothing width."""
         opts: list[Option] = []
         for vs in FRICTION_WIDTHS:
-            def z(c: Case, vw: M.View, q: Array, i: Array, vs: float = vs) -> Array:
-                return np.tanh(vw.v / vs)[:, None]
-
-            opts.append(quad_forms(ctx, z, ("Fs",), np.array([0.0]), np.array([1000.0]),
-                                    {"vs": vs}))
+            opts.append(quad_forms(ctx, partial(reversal_column, vs=vs), ("Fs",),
+                                   np.array([0.0]), np.array([1000.0]), {"vs": vs}))
         return linear_profile(ctx, opts, [f"vs={vs * 1e3:g} mm/s" for vs in FRICTION_WIDTHS])
 
     def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
@@ -310,12 +323,7 @@ class ThermalDrift(Candidate):
         pb = self._scaled(ctx)
         self.params = (pb,)
 
-        def z(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
-            visc, _yld = M.nvep_parts(q, vw.x, vw.v)
-            h = on_view(case, vw, case.heat, idx)
-            return (-h * visc)[:, None]
-
-        qp = quad_forms(ctx, z, ("beta",), np.array([pb.lower]), np.array([pb.upper]),
+        qp = quad_forms(ctx, heating_column, ("beta",), np.array([pb.lower]), np.array([pb.upper]),
                          {"alpha": 0.0})
         return linear_profile(ctx, [qp], ["heating"])
 

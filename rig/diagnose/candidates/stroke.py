@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,33 @@ def _nonzero_inside(cand: Candidate, p: Mapping[str, float]) -> str | None:
     return None
 
 
+
+# the regressors of the stroke candidates: module-level, so that a worker process of
+# ``rig diagnose --workers`` can be sent them (functools.partial binds their parameters)
+def asymmetry_column(case: Case, vw: M.View, q: Array, idx: Array, part: str) -> Array:
+    """The yield part (``ay``), the viscous part (``ac``) or both (``a``), signed by stroke."""
+    ya, va = M.asymmetry_parts(q, vw.x, vw.v)
+    return {"ay": ya, "ac": va, "a": ya + va}[part][:, None]
+
+
+def stop_columns(case: Case, vw: M.View, q: Array, idx: Array, xc: float, xr: float, w: float,
+                 form: str) -> Array:
+    """The end stops' shapes: compression, rebound or both (two columns)."""
+    sc, sr = M.end_stop_shapes(vw.x, xc, xr, w)
+    if form == "compression":
+        return sc[:, None]
+    if form == "rebound":
+        return sr[:, None]
+    return np.column_stack([sc, sr])
+
+
+def stroke_friction_columns(case: Case, vw: M.View, q: Array, idx: Array, vs: float,
+                            keys: tuple[str, ...]) -> Array:
+    """Friction steps at the reversals growing with the rod position (``F0``, ``F1``, ``F2``)."""
+    s = np.tanh(vw.v / vs)
+    cols = {"F0": s, "F1": vw.x * s, "F2": vw.x * vw.x * s}
+    return np.column_stack([cols[k] for k in keys])
+
 class Asymmetry(Candidate):
     """Compression and rebound differ: ``F + a |yield| + b |viscous|`` (a, b: ratios).
 
@@ -75,24 +103,12 @@ class Asymmetry(Candidate):
 
     def profile(self, ctx: Context) -> Profile:
         """Exact quadratic profiles of the three forms at the current NVEP coordinates."""
-        def parts(case: Case, vw: M.View, q: Array) -> tuple[Array, Array]:
-            return M.asymmetry_parts(q, vw.x, vw.v)
-
-        def zy(case: Case, vw: M.View, q: Array, i: Array) -> Array:
-            return parts(case, vw, q)[0][:, None]
-
-        def zc(case: Case, vw: M.View, q: Array, i: Array) -> Array:
-            return parts(case, vw, q)[1][:, None]
-
-        def zb(case: Case, vw: M.View, q: Array, i: Array) -> Array:
-            ya, va = parts(case, vw, q)
-            return (ya + va)[:, None]
-
         lo, hi = np.array([-0.9]), np.array([0.9])
         opts: list[Option] = []
-        for key, z, fixed in (("ay", zy, {"ac": 0.0, "a": 0.0}), ("ac", zc, {"ay": 0.0, "a": 0.0}),
-                              ("a", zb, {"ay": 0.0, "ac": 0.0})):
-            opts += quad_forms_many(ctx, [z], (key,), lo, hi, [fixed])
+        for key, fixed in (("ay", {"ac": 0.0, "a": 0.0}), ("ac", {"ay": 0.0, "a": 0.0}),
+                           ("a", {"ay": 0.0, "ac": 0.0})):
+            opts += quad_forms_many(ctx, [partial(asymmetry_column, part=key)], (key,), lo, hi,
+                                    [fixed])
         return linear_profile(ctx, opts, ["yield force", "damping", "yield force and damping"])
 
     def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
@@ -281,17 +297,7 @@ class EndStop(Candidate):
             fixed: list[dict[str, float]] = []
             for j in js:
                 _f, xc, xr, w = specs[j]
-
-                def z(c: Case, vw: M.View, q: Array, i: Array, xc: float = xc,
-                      xr: float = xr, w: float = w, form: str = form) -> Array:
-                    sc, sr = M.end_stop_shapes(vw.x, xc, xr, w)
-                    if form == "compression":
-                        return sc[:, None]
-                    if form == "rebound":
-                        return sr[:, None]
-                    return np.column_stack([sc, sr])
-
-                regs.append(z)
+                regs.append(partial(stop_columns, xc=xc, xr=xr, w=w, form=form))
                 fx = {"xc": xc, "xr": xr, "w": w}
                 if form == "compression":
                     fx["kr"] = 0.0
@@ -358,12 +364,7 @@ class StrokeFriction(Candidate):
         labels: list[str] = []
         for vs in STROKE_FRICTION_WIDTHS:
             for form, keys in self.FORMS:
-                def z(c: Case, vw: M.View, q: Array, i: Array, vs: float = vs,
-                      keys: tuple[str, ...] = keys) -> Array:
-                    s = np.tanh(vw.v / vs)
-                    cols = {"F0": s, "F1": vw.x * s, "F2": vw.x * vw.x * s}
-                    return np.column_stack([cols[k] for k in keys])
-
+                z = partial(stroke_friction_columns, vs=vs, keys=keys)
                 lo = np.array([self.param(k).lower for k in keys])
                 hi = np.array([self.param(k).upper for k in keys])
                 fixed = {"vs": vs, **{k: 0.0 for k in ("F1", "F2") if k not in keys}}
