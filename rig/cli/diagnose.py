@@ -59,7 +59,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
     p.add_argument("--workers", type=int, metavar="N",
                    help="worker processes the per-test refits run on (default: the cores this "
-                        "process may use, from 8 tests on; 1: in this process); the report is "
+                        "process may use, from 24 tests on; 1: in this process); the report is "
                         "the same whatever N")
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress or table on the terminal")
@@ -136,6 +136,10 @@ def select_cases(
     return ident, (val if held else None)
 
 
+#: with no --workers, fewer tests than this are diagnosed in this process
+MIN_POOL_TESTS = 24
+
+
 def _count(paths: Sequence[str], validate: Sequence[str] | None) -> int | None:
     """How many recordings the PATHs name (listed, not read), or None if they cannot be."""
     from rig.core.errors import RecordingError
@@ -172,7 +176,10 @@ def _run(args: argparse.Namespace) -> int:
     from rig.executor import pool_workers
 
     _check_outputs(args)
-    workers = pool_workers(args.workers, _count(args.paths, args.validate))
+    n = _count(args.paths, args.validate)
+    # the pool pays from a few dozen tests on (measured: 13 tests 12 s serial, 14-16 s on two
+    # workers; 54 tests 56 s serial, 38 s on two); below, the default is this process
+    workers = pool_workers(args.workers, n if (n or 0) >= MIN_POOL_TESTS else 1)
     against = None
     if args.against:
         from sim.config import load_sim_config
