@@ -52,6 +52,17 @@ def on_view(case: Case, vw: M.View, arr: Array, idx: Array) -> Array:
     return arr if len(vw.x) == case.n else arr[idx]
 
 
+def fit_rows(vw: M.View) -> Array:
+    """The samples of a view the NVEP is fitted on: its picked ones, less those it leaves out."""
+    rows = np.ones(len(vw.x), dtype=bool)
+    if vw.pick is not None:
+        rows[:] = False
+        rows[vw.pick] = True
+    if vw.fit is not None:
+        rows &= vw.fit
+    return rows
+
+
 def quad_forms(
     ctx: Context, regress: Regressor, keys: tuple[str, ...],
     lower: Array, upper: Array, fixed: dict[str, float] | None = None,
@@ -86,12 +97,7 @@ def _quad_row(
     H = np.zeros((m, k, k))
     idx = np.arange(case.n)
     vw = M.view(case, effects, None, q)
-    rows = np.ones(len(vw.x), dtype=bool)
-    if vw.pick is not None:
-        rows[:] = False
-        rows[vw.pick] = True
-    if vw.fit is not None:
-        rows &= vw.fit
+    rows = fit_rows(vw)
     if rows.sum() < 12:
         return null_full, g, H
     r_all = case.F - M.predict(case, vw, q)
@@ -206,12 +212,7 @@ def shift_forms(
     """The linear effects' regressors' Z'r and Z'Z (NVEP columns projected out)."""
     vw = M.view(case, effects, idx, q)
     keys, cols, lo, hi = shift_regressors(effects, case, vw, q, idx)
-    rows = np.ones(len(vw.x), dtype=bool)
-    if vw.pick is not None:
-        rows[:] = False
-        rows[vw.pick] = True
-    if vw.fit is not None:
-        rows &= vw.fit
+    rows = fit_rows(vw)
     if not keys or rows.sum() < 12:
         k = len(keys)
         return keys, np.zeros(k), np.zeros((k, k)), lo, hi
