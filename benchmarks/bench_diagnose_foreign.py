@@ -32,16 +32,20 @@ if not DEFAULT_DATA.is_dir():  # a worktree next to the shared folder
     DEFAULT_DATA = Path("/work/shared/data/foreign")
 
 from rig.diagnose.cases import load_cases  # noqa: E402
+from rig.diagnose.parallel import case_pool  # noqa: E402
 from rig.diagnose.run import diagnose  # noqa: E402
+from rig.executor import default_workers  # noqa: E402
 
 
 def run_campaign(folder: Path, truth: set[str], seed: int) -> dict[str, Any]:
     """Diagnose one campaign and score it against the hidden effects."""
     t0 = time.perf_counter()
-    ident = load_cases([folder / "identification"])
-    val_dir = folder / "validation"
-    val = load_cases([val_dir]) if val_dir.is_dir() else None
-    d = diagnose(ident, val, seed=seed)
+    with case_pool(default_workers()) as pool:  # as rig diagnose runs 54 tests: on every core
+        ident = load_cases([folder / "identification"])
+        val_dir = folder / "validation"
+        val = load_cases([val_dir]) if val_dir.is_dir() else None
+        pool.give([*ident, *(val or [])])
+        d = diagnose(ident, val, seed=seed)
     dt = time.perf_counter() - t0
     named = [e["name"] for e in d.effects]
     ns = set(named)

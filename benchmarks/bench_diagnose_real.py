@@ -37,7 +37,9 @@ if not REAL.is_dir():  # a worktree next to the shared folder
     REAL = Path("/work/shared/data/real")
 
 from rig.cli.diagnose import select_cases  # noqa: E402
+from rig.diagnose.parallel import case_pool  # noqa: E402
 from rig.diagnose.run import diagnose  # noqa: E402
+from rig.executor import default_workers  # noqa: E402
 
 SETS: dict[str, dict[str, Any]] = {
     "raw": {"path": REAL / "maurel-sine", "select": "*_raw.csv",
@@ -58,8 +60,10 @@ def run_set(name: str, seed: int) -> dict[str, Any]:
     """Diagnose one split; the figures of the JSON report."""
     spec = SETS[name]
     t0 = time.perf_counter()
-    cases, val = select_cases([spec["path"]], spec["select"], spec["hold_out"], [])
-    d = diagnose(cases, val, seed=seed)
+    with case_pool(default_workers()) as pool:  # on every core, as rig diagnose
+        cases, val = select_cases([spec["path"]], spec["select"], spec["hold_out"], [])
+        pool.give([*cases, *(val or [])])
+        d = diagnose(cases, val, seed=seed)
     doc = d.to_json()
     b, f = doc["baseline"], doc["final"]
     return {

@@ -54,7 +54,7 @@ PARAM_KEYS: dict[str, tuple[str, ...]] = {
     "thermal_drift": ("beta", "alpha"),  # 1/K (or 1/J without a temperature channel)
     "compliance": ("c",),                # m/N (1 / series stiffness)
     "sensor_delay": ("d", "tau"),        # s: pure delay, first-order low-pass time constant
-    "backlash": ("b", "play"),           # m, total freeplay; 1: play operator, 0: rod creeps
+    "backlash": ("b", "play"),  # m, total freeplay; 0: rod creeps, 1: play operator, 2: rod held
     "cavitation": ("cap", "kappa", "side", "soft"),  # N, 1/m, +1 compression / -1 rebound, N
     "asymmetry": ("ay", "ac", "a"),      # 1: yield, viscous, both parts x (1 + a sgn v)
     "end_stop": ("kc", "kr", "xc", "xr", "w"),  # N/m per stop, contact points [m], onset [m]
@@ -277,7 +277,8 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
         x = x - c * (yF - float(np.mean(case.F)))
         v = v - c * (case.Fdot_smooth if sel is None else case.Fdot_smooth[sel])
     contact = None
-    if rod and _get(eff, "backlash", "play") > 0.0:
+    mode = _get(eff, "backlash", "play")
+    if rod and mode > 0.0:
         # play operator: the piston stays where the actuator left it while the gap is crossed
         half = 0.5 * b
         xd = play(np.ascontiguousarray(x), half)
@@ -285,6 +286,10 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
         v = np.where(contact, v, 0.0)
         a = np.where(contact, a, 0.0)
         x = xd
+        if mode > 1.5:
+            # the rod held by its seals while the gap is crossed: the load cell keeps reading
+            # the damper's force at rest (its spring parts at the held position), not zero
+            contact = None
     elif rod:
         qq = case.q0 if q is None else q
         xd, vd, side = loose_rod(np.ascontiguousarray(x), np.ascontiguousarray(v), case.dt, qq,

@@ -58,3 +58,23 @@ def test_remanence_of_the_previous_test_is_found_and_not_taken_for_heating() -> 
     assert 0.65 * r_true <= fit.r <= 1.35 * r_true
     assert fit.evidence["relative_rms_after"] < 0.8 * fit.evidence["relative_rms_before"]
     assert not between.fit_between(ident, q, 0).accepted
+
+
+def test_a_freeplay_crossed_with_the_rod_held_is_named_with_its_gap() -> None:
+    # the foreign backlash: after every reversal the force stays at the damper's force at rest
+    # (65-380 N, growing with the current) while the actuator crosses the gap; neither a rod
+    # that creeps nor a load cell reading zero in the gap lowers the cost there
+    from rig.diagnose.candidates.grid import Backlash
+    from rig.diagnose.select import assess, context
+
+    ident = load_cases([FOREIGN / "backlash" / "identification"])
+    truth = json.loads((FOREIGN / "answers.json").read_text())["backlash"]["effects"]
+    gap_true = truth["backlash"]["gap_m"]
+    start = baseline(ident)
+    tr = assess(Backlash(), context(start, lambda s: None), start, None, 0)
+    assert tr.accepted, tr.reasons
+    rep = Backlash().report(tr.params, ident)
+    assert rep["mode"] == "rod held, force at rest kept"
+    assert rep["gap_mm"] * 1e-3 == pytest.approx(gap_true, rel=0.05)
+    assert tr.state is not None
+    assert tr.state.force_error() < 0.5 * start.force_error()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -142,6 +142,10 @@ class Backlash(Candidate):
     k = 1
     summary = "flat zero-force spans after every force reversal"
     GRID = (0.01e-3, 0.025e-3, 0.05e-3, 0.1e-3, 0.18e-3, 0.3e-3, 0.5e-3, 0.8e-3, 1.5e-3)
+    #: ``creep``: see :meth:`profile`; ``play``: no force in the gap; ``held``: the rod held by
+    #: its seals in the gap, the load cell reading the damper's force at rest there
+    MODES: ClassVar[dict[float, str]] = {0.0: "rod creeps", 1.0: "play operator",
+                                         2.0: "rod held, force at rest kept"}
 
     def profile(self, ctx: Context) -> Profile:
         """Grid over the gap for each mode, refined.
@@ -151,16 +155,15 @@ class Backlash(Candidate):
         actuator left it (a play operator), the fixture transmits no force until contact.
         """
         opts: list[Option] = []
-        for mode in (0.0, 1.0):
+        for mode in self.MODES:
             pts = [{"b": b, "play": mode} for b in self.GRID]
             gp = grid_profile(ctx, self.name, pts)
             opts.append(refine_grid(ctx, self.name, gp, "b", True))
-        return grid_result(ctx, opts, ["gap, rod creeps", "gap, play operator"])
+        return grid_result(ctx, opts, [f"gap, {self.MODES[m]}" for m in self.MODES])
 
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """Gap and mode."""
-        return {"gap_mm": p["b"] * 1e3,
-                "mode": "play operator" if p.get("play", 0.0) > 0 else "rod creeps"}
+        return {"gap_mm": p["b"] * 1e3, "mode": self.MODES[float(p.get("play", 0.0))]}
 
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
         """Gap inside the grid."""
