@@ -115,6 +115,28 @@ def _bw_rhs(
 
 
 @njit(cache=True)
+def bw_rk4_step(
+    xa: float, va: float, xm: float, vm: float, xb: float, vb: float, y: float, z: float,
+    h: float, c0_1: float, c1_1: float, a1: float, c0_2: float, c1_2: float, a2: float,
+    c0_3: float, c1_3: float, a3: float, k0: float, beta: float, gamma: float, A: float,
+    n: float,
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """One RK4 step of the Bouc-Wen state (y, z) over ``h``.
+
+    The inputs (x, v) and the coefficients (c0, c1, alpha) at the step's start (1), middle (2)
+    and end (3).
+    """
+    k1y, k1z = _bw_rhs(xa, va, y, z, c0_1, c1_1, k0, a1, beta, gamma, A, n)
+    k2y, k2z = _bw_rhs(xm, vm, y + 0.5 * h * k1y, z + 0.5 * h * k1z,
+                       c0_2, c1_2, k0, a2, beta, gamma, A, n)
+    k3y, k3z = _bw_rhs(xm, vm, y + 0.5 * h * k2y, z + 0.5 * h * k2z,
+                       c0_2, c1_2, k0, a2, beta, gamma, A, n)
+    k4y, k4z = _bw_rhs(xb, vb, y + h * k3y, z + h * k3z, c0_3, c1_3, k0, a3, beta, gamma, A, n)
+    return (y + h * (k1y + 2.0 * k2y + 2.0 * k3y + k4y) / 6.0,
+            z + h * (k1z + 2.0 * k2z + 2.0 * k3z + k4z) / 6.0)
+
+
+@njit(cache=True)
 def _bw_simulate(
     t: Array, x: Array, v: Array, c0: float, c1: float, k0: float, k1: float, x0: float,
     alpha: float, beta: float, gamma: float, A: float, n: float, y0: float, z0: float,
@@ -139,15 +161,8 @@ def _bw_simulate(
             vm = v[i] + fm * (v[i + 1] - v[i])
             xb = x[i] + f1 * (x[i + 1] - x[i])
             vb = v[i] + f1 * (v[i + 1] - v[i])
-            k1y, k1z = _bw_rhs(xa, va, y, z, c0, c1, k0, alpha, beta, gamma, A, n)
-            k2y, k2z = _bw_rhs(xm, vm, y + 0.5 * dt * k1y, z + 0.5 * dt * k1z,
-                               c0, c1, k0, alpha, beta, gamma, A, n)
-            k3y, k3z = _bw_rhs(xm, vm, y + 0.5 * dt * k2y, z + 0.5 * dt * k2z,
-                               c0, c1, k0, alpha, beta, gamma, A, n)
-            k4y, k4z = _bw_rhs(xb, vb, y + dt * k3y, z + dt * k3z,
-                               c0, c1, k0, alpha, beta, gamma, A, n)
-            y += dt * (k1y + 2.0 * k2y + 2.0 * k3y + k4y) / 6.0
-            z += dt * (k1z + 2.0 * k2z + 2.0 * k3z + k4z) / 6.0
+            y, z = bw_rk4_step(xa, va, xm, vm, xb, vb, y, z, dt, c0, c1, alpha, c0, c1, alpha,
+                               c0, c1, alpha, k0, beta, gamma, A, n)
         yd, _ = _bw_rhs(x[i + 1], v[i + 1], y, z, c0, c1, k0, alpha, beta, gamma, A, n)
         F[i + 1] = c1 * yd + k1 * (x[i + 1] - x0)
     return F, y, z

@@ -33,7 +33,10 @@ from collections.abc import Mapping
 import numpy as np
 from numba import njit
 
-from rig.analysis.models import _bw_rhs  # the Bouc-Wen right-hand side, one implementation
+from rig.analysis.models import (  # the Bouc-Wen right-hand side and RK4 step, one each
+    _bw_rhs,
+    bw_rk4_step,
+)
 
 Array = np.ndarray
 
@@ -137,15 +140,8 @@ def simulate(t: Array, x: Array, v: Array, ucmd: Array, q: Array, max_sub: int
                 c1_1 = c1a + c1b * ua
                 c1_2 = c1a + c1b * umid
                 c1_3 = c1a + c1b * ub
-                k1y, k1z = _bw_rhs(xa, va, y, z, c0_1, c1_1, k0, a1, beta, gamma, A, n)
-                k2y, k2z = _bw_rhs(xm, vm2, y + 0.5 * h * k1y, z + 0.5 * h * k1z,
-                                c0_2, c1_2, k0, a2, beta, gamma, A, n)
-                k3y, k3z = _bw_rhs(xm, vm2, y + 0.5 * h * k2y, z + 0.5 * h * k2z,
-                                c0_2, c1_2, k0, a2, beta, gamma, A, n)
-                k4y, k4z = _bw_rhs(xb, vb, y + h * k3y, z + h * k3z,
-                                c0_3, c1_3, k0, a3, beta, gamma, A, n)
-                y += h * (k1y + 2.0 * k2y + 2.0 * k3y + k4y) / 6.0
-                z += h * (k1z + 2.0 * k2z + 2.0 * k3z + k4z) / 6.0
+                y, z = bw_rk4_step(xa, va, xm, vm2, xb, vb, y, z, h, c0_1, c1_1, a1, c0_2,
+                                   c1_2, a2, c0_3, c1_3, a3, k0, beta, gamma, A, n)
                 u = ub
             if eta <= 0.0:
                 u = uc
