@@ -125,10 +125,10 @@ class SerialExecutor(Executor[T, R]):
                 yield item, res, None
 
 
-def _init_worker(threads: int, setup: Callable[..., None] | None, args: tuple[Any, ...]) -> None:
+def _init_worker(threads: int, setup: Callable[[], None] | None) -> None:
     limit_blas_threads(threads)
     if setup is not None:
-        setup(*args)
+        setup()
 
 
 def _nothing() -> None:
@@ -145,17 +145,11 @@ class PoolExecutor(Executor[T, R]):
     name = "process pool"
 
     def __init__(self, workers: int | None = None, retries: int = 2,
-                 setup: Callable[..., None] | None = None, setup_args: tuple[Any, ...] = ()
-                 ) -> None:
-        """A pool of ``workers`` processes; ``setup(*setup_args)`` runs in each as it starts.
-
-        ``setup`` (a module-level function) is how a caller hands every worker, once, the data
-        its tasks share.
-        """
+                 setup: Callable[[], None] | None = None) -> None:
+        """A pool of ``workers`` processes; ``setup()`` (module-level) runs in each as it starts."""
         super().__init__(workers or default_workers())
         self.retries = retries
         self._setup = setup
-        self._setup_args = setup_args
         self._pool: ProcessPoolExecutor | None = None
 
     def _new_pool(self) -> ProcessPoolExecutor:
@@ -163,7 +157,7 @@ class PoolExecutor(Executor[T, R]):
 
         return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker,
-                                   initargs=(BLAS_THREADS, self._setup, self._setup_args))
+                                   initargs=(BLAS_THREADS, self._setup))
 
     def run(self, fn: Callable[[T], R], items: Iterable[T],
             ) -> Iterator[tuple[T, R | None, BaseException | None]]:
@@ -344,12 +338,11 @@ def make_executor(workers: int | None = None, scheduler: str | None = None,
     ``tests`` is the number of tasks to come: with the default ``workers`` a handful of tests
     (fewer than :data:`MIN_POOL_TESTS`) runs serially; ``--workers N`` always gets its pool.
     """
-    pool_workers(workers, tests)  # checks --workers
+    n = pool_workers(workers, tests)  # checks --workers
     # an explicit --workers means this machine, whatever RIG_SCHEDULER says
     address = scheduler or (os.environ.get(SCHEDULER_ENV) if workers is None else None) or None
     if address:
         return DaskExecutor(address)
-    n = pool_workers(workers, tests)
     if n == 1:
         return SerialExecutor()
     return PoolExecutor(n)

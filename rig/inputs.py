@@ -32,8 +32,8 @@ import numpy as np
 from rig.core.errors import RecordingError
 from rig.recording import Recording, read_recording, recording_paths
 
-__all__ = ["FORMATS", "Inputs", "Skipped", "Source", "file_kind", "iter_sources", "read_inputs",
-           "read_source"]
+__all__ = ["FORMATS", "Inputs", "Skipped", "Source", "file_kind", "is_campaign_log",
+           "iter_sources", "read_inputs", "read_source"]
 
 #: what rig reads, for error messages
 FORMATS = ("recording CSV files, campaign logs of 'rig run' (.h5) and exports of 'rig export' "
@@ -160,14 +160,10 @@ def _hdf5_sources(path: Path, named: bool) -> list[Source]:
     from rig.export import HDF5_FORMAT
     from rig.log import open_log
 
-    try:
+    if _hdf5_format(path) == HDF5_FORMAT:
         with h5py.File(path, "r") as f:
-            fmt = f.attrs.get("format")
-            if fmt == HDF5_FORMAT:
-                return [Source(f"{path}:{name}", str(path), "export", name, named=named)
-                        for name in sorted(f)]
-    except OSError as err:
-        raise RecordingError(str(path), f"not a readable HDF5 file ({err})") from None
+            return [Source(f"{path}:{name}", str(path), "export", name, named=named)
+                    for name in sorted(f)]
     from rig.log import journal_path
 
     # with its journal beside it the log may be stale (a crash): every test is then read
@@ -185,6 +181,33 @@ def _hdf5_sources(path: Path, named: bool) -> list[Source]:
         why = str(err).removeprefix(f"{path}: ")
         raise RecordingError(str(path), f"campaign log not read: {why}") from None
     return out
+
+
+def _hdf5_format(path: Path) -> Any:
+    """The ``format`` attribute of an HDF5 file (an export's is ``rig.export.HDF5_FORMAT``)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format")
+    except OSError as err:
+        raise RecordingError(str(path), f"not a readable HDF5 file ({err})") from None
+
+
+def is_campaign_log(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a campaign log of ``rig run`` (HDF5, not an export of ``rig export``).
+
+    A damaged HDF5 file is not one: reading it says what is wrong.
+    """
+    from rig.export import HDF5_FORMAT
+
+    p = Path(path)
+    if not p.is_file() or file_kind(p) != "hdf5":
+        return False
+    try:
+        return bool(_hdf5_format(p) != HDF5_FORMAT)
+    except RecordingError:
+        return False
 
 
 def _file_sources(path: Path, named: bool) -> list[Source]:

@@ -176,9 +176,9 @@ def _run(args: argparse.Namespace) -> int:
     from rig.executor import pool_workers
 
     _check_outputs(args)
-    n = _count(args.paths, args.validate)
     # the pool pays from a few dozen tests on (measured: 13 tests 12 s serial, 14-16 s on two
     # workers; 54 tests 56 s serial, 38 s on two); below, the default is this process
+    n = _count(args.paths, args.validate) if args.workers is None else None
     workers = pool_workers(args.workers, n if (n or 0) >= MIN_POOL_TESTS else 1)
     against = None
     if args.against:

@@ -77,11 +77,13 @@ class _CasePool:
         self.cases: list[Case] = []  # keeps them alive: their ids stay theirs
         self.dir = tempfile.mkdtemp(prefix="rig-diagnose-")
         self.path = ""
+        self.given = 0  # each set of tests its own file: a worker reloads when the path changes
 
     def give(self, cases: Sequence[Case]) -> None:
         self.cases = list(cases)
         self.key = {id(c): k for k, c in enumerate(self.cases)}
-        self.path = os.path.join(self.dir, f"cases-{len(os.listdir(self.dir))}.pickle")
+        self.given += 1
+        self.path = os.path.join(self.dir, f"cases-{self.given}.pickle")
         with open(self.path, "wb") as fh:
             pickle.dump(self.cases, fh, protocol=pickle.HIGHEST_PROTOCOL)
 

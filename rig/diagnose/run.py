@@ -138,9 +138,8 @@ def diagnose(
     # ---- per-test effects
     sel: Selection = forward_select(start, vstart, say, seed, candidates=candidates) if steady \
         else Selection([], [start], [vstart], {}, {}, [])
-    # a blocked end stop (one stroke) does not hold the term back: the term's description says
-    # when it resembles a stop, and the term is not a stop at a fixed rod position
-    masking = {k: v for k, v in sel.blocked.items() if k != "end_stop"}
+    masks = {c.name for c in candidates if c.blocked_masks_term}
+    masking = {k: v for k, v in sel.blocked.items() if k in masks}
     if steady and not sel.steps and masking:
         # a candidate the data cannot reveal (one frequency: spring or mass) may be what is
         # left: an open-world term would name it under another name

@@ -21,7 +21,7 @@ from rig.analysis.validation import ValidationStudy
 from rig.analysis.validation import validation_study as predict_validation
 from rig.core.errors import InputError, RecordingError
 from rig.core.records import EventRecord
-from rig.inputs import file_kind, read_inputs
+from rig.inputs import is_campaign_log, read_inputs
 from rig.log import ConfigSnapshot, TestView, open_log
 from rig.recording import Recording
 
@@ -118,23 +118,11 @@ def load_data(path: str | os.PathLike[str]) -> DataSet:
         raise InputError(f"{path}: no such file or folder")
     inputs = read_inputs([p])
     bad = tuple((s["source"], s["reason"]) for s in inputs.skipped)
-    if not _is_campaign_log(p):
+    if not is_campaign_log(p):
         return DataSet(str(path), "recordings", tuple(inputs.recordings), bad)
     if not inputs.recordings:
         raise InputError(f"{path}: the campaign log holds no complete test")
     return DataSet(str(path), "log", tuple(inputs.recordings), bad, campaign_record(p))
-
-
-def _is_campaign_log(p: Path) -> bool:
-    """A file holding a campaign log (HDF5, and not an export of ``rig export``)."""
-    if not p.is_file() or file_kind(p) != "hdf5":
-        return False
-    import h5py
-
-    from rig.export import HDF5_FORMAT
-
-    with h5py.File(p, "r") as f:  # read_inputs has opened it already
-        return bool(f.attrs.get("format") != HDF5_FORMAT)
 
 
 def analyse_data(

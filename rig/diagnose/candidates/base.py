@@ -31,6 +31,9 @@ class Candidate:
     primary: tuple[str, ...] = ()  # keys that must be away from the null and the bounds
     k = 1  # shared parameters counted by the information criterion
     summary = ""
+    #: when blocked, whether the open-world term is held back too (a term fitted to what is
+    #: left could be this effect under another name)
+    blocked_masks_term = True
 
     def blocked(self, ctx: Context) -> str | None:
         """Why the data cannot reveal this effect (None: they can)."""

@@ -51,6 +51,7 @@ def heating_column(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
     visc, _yld = M.nvep_parts(q, vw.x, vw.v)
     return (-on_view(case, vw, case.heat, idx) * visc)[:, None]
 
+
 class Inertia(Candidate):
     """Moving mass between the load cell and the piston: ``F += m a``."""
 

@@ -57,7 +57,6 @@ def _nonzero_inside(cand: Candidate, p: Mapping[str, float]) -> str | None:
     return None
 
 
-
 # the regressors of the stroke candidates: module-level, so that a worker process of
 # ``rig diagnose --workers`` can be sent them (functools.partial binds their parameters)
 def asymmetry_column(case: Case, vw: M.View, q: Array, idx: Array, part: str) -> Array:
@@ -180,6 +179,9 @@ class EndStop(Candidate):
     primary = ("kc", "kr")
     k = 4  # stiffness and contact point of each stop (the onset on a coarse grid)
     summary = "a stiff force engaging only near the stroke ends, in the tests that reach them"
+    # blocked at one stroke, it does not hold the open-world term back: the term's description
+    # says when it resembles a stop, and the term is not a stop at a fixed rod position
+    blocked_masks_term = False
 
     def __init__(self) -> None:
         self._centre: tuple[str, float, float, float] | None = None
