@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from rig.analysis.models import Motion, nvep
-from rig.recording import write_recording
+from rig.analysis.pipeline import analyse_recording
+from rig.recording import read_recording, write_recording
 
 
 def rig(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -175,3 +176,28 @@ def test_progress_with_eta_on_a_terminal_and_every_cycle_of_a_phase_zero_record(
     assert "rig fit" in screen and "ETA" in screen and "/3" in screen
     # the records start and end at phase zero: all 4 recorded cycles are analysed
     assert [t["cycles"] for t in json.loads(js.read_text())["tests"]] == [4, 4, 4]
+
+
+def test_summary_prints_the_error_table_and_the_force_velocity_curve(tmp_path: Path) -> None:
+    # the results come back from the fitting processes without their arrays: the peak force
+    # must travel with them (the F-v table crashed on the empty force array before)
+    folder = tmp_path / "tests"
+    folder.mkdir()
+    files = [make_test(folder, cur, f, k, 40 + k)
+             for k, (cur, f) in enumerate(((0.0, 1.0), (1.0, 1.0), (1.0, 2.0)))]
+    for workers in ("1", "2"):
+        r = rig("fit", str(folder), "--models", "nvep", "--quiet", "--summary", "--workers",
+                workers, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "Traceback" not in r.stderr
+        assert "| field (I > 0), force error | 2 |" in r.stdout
+        rows = {line.split("|")[1].strip(): line.split("|")[2] for line in r.stdout.splitlines()
+                if line.startswith("| 0 |") or line.startswith("| 1 |")}
+        # each cell: peak velocity 2 pi f X, then half the peak-to-peak force of the file
+        for f, cur in zip(files, (0.0, 1.0, 1.0), strict=True):
+            rec = read_recording(f)
+            steady = analyse_recording(rec, ()).F  # the force over the steady cycles
+            half = 0.5 * float(steady.max() - steady.min())
+            assert abs(half / (0.5 * float(np.ptp(rec.F))) - 1) < 0.03
+            assert f": {half:.0f}" in rows[f"{cur:g}"], (rows, half)
+        assert "0.16 : " in rows["0"] and "0.319 : " in rows["1"]

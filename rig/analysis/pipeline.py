@@ -55,6 +55,9 @@ class TestAnalysis:
     linear: LinearCharacterisation  # over the whole steady window
     fits: dict[str, FitResult] = field(default_factory=dict)
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: half the peak-to-peak force over the steady window [N] (kept when F is not: ``rig fit``
+    #: returns its results without the arrays)
+    peak_force_n: float = math.nan
 
     @property
     def current_setpoint_a(self) -> float | None:
@@ -139,6 +142,7 @@ def prepare_test(rec: Recording) -> TestAnalysis:
         amplitude_nominal_m=_nominal(rec, "amplitude_mm", 1e-3), current_a=current,
         current_source=csrc, temperature_c=temp, window=win, x_mid_m=x_mid, motion=motion, F=F,
         cycles=tuple(cycles), linear=whole, metadata=dict(rec.metadata),
+        peak_force_n=0.5 * float(np.max(F) - np.min(F)),
     )
 
 

@@ -69,10 +69,9 @@ def force_velocity_points(tests: Sequence[Any]) -> list[dict[str, float | None]]
     out: list[dict[str, float | None]] = []
     for t in tests:
         v_pk = 2.0 * math.pi * t.frequency_hz * t.amplitude_m
-        F = np.asarray(t.F) - float(np.mean(t.F))  # the tare is not damper force
+        # half the peak-to-peak force: the tare is not damper force
         out.append({"current_A": t.current_setpoint_a, "frequency_Hz": t.frequency_hz,
-                    "peak_velocity_m_s": v_pk,
-                    "peak_force_N": 0.5 * float(np.max(F) - np.min(F))})
+                    "peak_velocity_m_s": v_pk, "peak_force_N": t.peak_force_n})
     return out
 
 
