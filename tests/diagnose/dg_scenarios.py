@@ -206,7 +206,8 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     "backlash": ("gap_mm", 0.6, 1.6),
     "cavitation": ("cap_N", 0.95, 1.05),
     "asymmetry": ("yield_asymmetry", 0.85, 1.15),
-    # the contact point, the onset width and the stiffness trade off near the stroke ends
-    "end_stop": ("compression_stiffness_N_mm", 0.5, 1.5),
+    # the contact point, the onset width and the stiffness trade off near the stroke ends (a
+    # narrow valley the candidate follows with a Nelder-Mead search)
+    "end_stop": ("compression_stiffness_N_mm", 0.85, 1.15),
     "stroke_friction": ("slope_N_mm", 0.8, 1.2),
 }

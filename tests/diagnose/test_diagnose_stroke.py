@@ -5,10 +5,10 @@ Each effect is hidden at the simulated rig's default magnitude in the small camp
 validation campaign on another seed; the diagnosis never reads the answer key. Seeds 71-75 were
 not used while the candidates were developed (that used seeds 1 and 2). Asserted: the effect
 is named alone, its parameter within ``dg_scenarios.TOLERANCE`` (found / true: yield asymmetry
-+-15 %, friction slope along the stroke +-20 %, end-stop stiffness 0.5-1.5x: biased low, the
-contact point, the onset and the stiffness trade off and the search settles short of the
-narrow valley of the truth, 0.61x and 0.72x on the development seeds), the force error and
-the validation force error fall. Effect-free campaigns naming nothing (with these candidates
++-15 %, friction slope along the stroke +-20 %, end-stop stiffness +-15 %: 0.92-1.004x on seeds
+501-503 at both magnitudes since the Nelder-Mead search along the valley of contact point,
+onset and stiffness, 0.22-0.67x before it), the force error and the validation force error
+fall. Effect-free campaigns naming nothing (with these candidates
 in the library) is ``test_diagnose_concealed.test_effect_free_campaigns_name_nothing``.
 ``--write-sim`` carries the three effects: the tables it writes load back to the same model
 parameters.

@@ -16,12 +16,14 @@ smoothing), so each is a set of exact quadratic profiles over a small grid of th
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from functools import partial
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize
 
 from rig.diagnose import model as M
 from rig.diagnose.candidates.base import Candidate, Param
@@ -37,10 +39,12 @@ from rig.diagnose.cases import Case
 from rig.diagnose.profile import (
     Array,
     Context,
+    GridProfile,
     Option,
     Profile,
     QuadProfile,
     log_score,
+    merge,
 )
 
 
@@ -155,6 +159,9 @@ class Asymmetry(Candidate):
 END_STOP_POSITIONS = (0.6, 0.75, 0.85, 0.92, 0.97)  # contact point / largest excursion
 END_STOP_ONSETS = (0.015, 0.05)  # onset width / largest excursion
 END_STOP_K_MAX = 1.0e8  # N/m (100 kN/mm: a steel stop)
+# Nelder-Mead evaluations per coordinate, at most: the stops moved together, then each free
+END_STOP_VALLEY_EVALS = 50
+END_STOP_VALLEY_EVALS_FREE = 30
 
 
 #: the largest test stroke must exceed the smallest by this factor for a stop to be identifiable
@@ -241,6 +248,7 @@ class EndStop(Candidate):
         steps.update({"xc" if k == "kc" else "xr": 0.04 for k in active})
         steps["w"] = 0.4
         gp = pattern_search(ctx, self.name, gp, steps, dict.fromkeys(steps, True), halvings=3)
+        gp = self._valley(ctx, gp, list(steps))
         jb = gp.best(ctx.null, ones, ctx.neff)[0]
         best = gp.points[jb]
         eff = ctx.with_effect(self.name, best)
@@ -250,6 +258,59 @@ class EndStop(Candidate):
         prof = self._profile(replace(ctx, q=qn), self._centre)
         prof.q_start = qn
         return prof
+
+    def _valley(self, ctx: Context, gp: GridProfile, keys: list[str]) -> GridProfile:
+        """Nelder-Mead from the compass search's best point, over the stiffnesses and geometry.
+
+        The optimum is a narrow valley along which contact point, onset and stiffness move
+        together (a later contact wants a stiffer stop and a wider onset); the compass search
+        moves one coordinate at a time and stops short of it (on our plant: the contact 0.6-2.2
+        mm early, the stiffness 0.22-0.67x, at 5-20x the true stop's cost). Every point has the
+        NVEP refitted (``grid_profile``), in log coordinates: first the two stops moved together
+        (one factor on both contact points, one on both stiffnesses, the onset), then each
+        coordinate free.
+        """
+        ones = np.ones(len(ctx.cases))
+        start = dict(gp.points[gp.best(ctx.null, ones, ctx.neff)[0]])
+        if any(start.get(k, 0.0) <= 0.0 for k in keys):
+            return gp
+        hi = {"kc": END_STOP_K_MAX, "kr": END_STOP_K_MAX,
+              "xc": max(float(np.max(c.x)) for c in ctx.cases),
+              "xr": max(float(np.max(-c.x)) for c in ctx.cases), "w": math.inf}
+        found: list[GridProfile] = []
+        # groups of coordinates moved by one factor each
+        stiff = [k for k in keys if k in ("kc", "kr")]
+        contact = [k for k in keys if k in ("xc", "xr")]
+        stages = [([stiff, contact, ["w"]], END_STOP_VALLEY_EVALS),
+                  ([[k] for k in keys], END_STOP_VALLEY_EVALS_FREE)]
+
+        def point(base: dict[str, float], groups: list[list[str]], z: np.ndarray
+                  ) -> dict[str, float]:
+            p = dict(base)
+            for grp, v in zip(groups, z, strict=True):
+                for k in grp:
+                    p[k] = min(base[k] * math.exp(float(v)), hi[k])
+            return p
+
+        base = start
+        for groups, evals in stages:
+            def score(z: np.ndarray, groups: list[list[str]] = groups,
+                      base: dict[str, float] = base) -> float:
+                ex = grid_profile(ctx, self.name, [point(base, groups, z)])
+                found.append(ex)
+                return float(ex.best(ctx.null, ones, ctx.neff)[1])
+
+            z0 = np.zeros(len(groups))
+            step = np.diag([0.5 if g[0] in ("kc", "kr") else (0.4 if g[0] == "w" else 0.03)
+                            for g in groups])
+            res = minimize(score, z0, method="Nelder-Mead",
+                           options={"initial_simplex": np.vstack([z0, z0 + step]),
+                                    "xatol": 1e-3, "fatol": 1e-6,
+                                    "maxfev": evals * len(groups)})
+            base = point(base, groups, res.x)
+        for ex in found:
+            gp = merge(gp, ex)
+        return gp
 
     def _profile(self, ctx: Context,
                  centre: tuple[str, float, float, float] | None = None) -> Profile:
