@@ -284,7 +284,8 @@ def register(simsub: Any) -> None:
                    help="sample rate (default: record.sample_rate_Hz, 2000)")
     p.add_argument("--include-settle", action="store_true",
                    help="also write the ramp and settle cycles before the recorded ones")
-    p.add_argument("--overwrite", action="store_true", help="replace existing recordings")
+    p.add_argument("--overwrite", "--force", action="store_true", dest="overwrite",
+                   help="replace existing recordings (--force: the same, as in the other commands)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.set_defaults(func=_main)
 

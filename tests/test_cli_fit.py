@@ -113,6 +113,12 @@ def test_fit_identifies_a_non_periodic_record_in_the_time_domain(tmp_path: Path)
     assert b["converged"] and b["force_error"] < 0.02 and b["correlation"] > 0.999
     assert abs(b["params"]["Cpo"] - 3000.0) < 60.0 and abs(b["params"]["Fy"] - 150.0) < 15.0
     assert b["stderr"] is not None and "left out" in r.stdout
+    # --quiet --summary on records alone: their table, not nothing (it printed nothing before)
+    r = rig("fit", str(rec), "--models", "bingham", "--quiet", "--summary", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    row = next(line for line in r.stdout.splitlines() if "random.csv" in line)
+    err_pct = 100 * b["force_error"]
+    assert f"{err_pct:.1f}%" in row, (row, err_pct)
     # predicted from its own fit file
     r = rig("predict", str(out), str(make_record(tmp_path / "other.csv", 6)), "--json",
             str(tmp_path / "pred.json"), cwd=tmp_path)

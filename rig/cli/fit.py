@@ -436,6 +436,12 @@ def run(args: argparse.Namespace) -> int:
                 print_predictions(*vpred)
     elif args.show_skipped and skipped:
         print_skipped(skipped)
+    if args.summary and args.quiet and res.records:
+        # a summary of a folder or log of records (programs, chirps): their time-domain fits,
+        # which --quiet otherwise leaves out (it printed nothing for a log of program tests)
+        from rig.cli.records import print_records
+
+        print_records(doc.get("records", []))
     if args.summary and tests:
         from rig.report.records import force_velocity_markdown, force_velocity_points
 

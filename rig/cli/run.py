@@ -79,7 +79,8 @@ def register(sub: Any) -> None:
                    help="the campaign log to create (default runs/<campaign>-<time>.h5)")
     p.add_argument("--resume", type=Path, metavar="LOG.h5",
                    help="continue the campaign of this log, skipping completed tests")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --log")
+    p.add_argument("--overwrite", "--force", action="store_true", dest="overwrite",
+                   help="replace an existing --log (--force: the same, as in the other commands)")
     p.add_argument("--keep-journal", action="store_true",
                    help="keep the log's journal (a second copy of every sample) after the "
                         "campaign completes; by default it is deleted once the HDF5 file has "

@@ -119,7 +119,11 @@ def test_never_overwrites_silently(
     assert "001_I0.00A_f1.50Hz.csv: already exists" in err and "--overwrite" in err
     assert (out / "001_I0.00A_f1.50Hz.csv").read_bytes() == before
     assert record(campaign, out, "--seed", "9", "--overwrite") == 0
-    assert (out / "001_I0.00A_f1.50Hz.csv").read_bytes() != before
+    nine = (out / "001_I0.00A_f1.50Hz.csv").read_bytes()
+    assert nine != before
+    # --force, as the other commands spell it, is the same option
+    assert record(campaign, out, "--force") == 0
+    assert (out / "001_I0.00A_f1.50Hz.csv").read_bytes() == before != nine
 
 
 def test_deterministic_for_a_seed(campaign: Path, tmp_path: Path) -> None:
