@@ -207,3 +207,23 @@ def test_summary_prints_the_error_table_and_the_force_velocity_curve(tmp_path: P
             assert abs(half / (0.5 * float(np.ptp(rec.F))) - 1) < 0.03
             assert f": {half:.0f}" in rows[f"{cur:g}"], (rows, half)
         assert "0.16 : " in rows["0"] and "0.319 : " in rows["1"]
+
+
+def test_records_beside_sine_tests_are_predicted_from_the_sine_map(tmp_path: Path) -> None:
+    # a folder of sine tests with a chirp-like record among them: the validation record is
+    # predicted from the sine tests' parameter map (it was predicted from the other record)
+    ident = tmp_path / "ident"
+    ident.mkdir()
+    for k, (cur, f) in enumerate(((0.0, 1.0), (0.0, 2.0), (1.0, 1.0), (1.0, 2.0))):
+        make_test(ident, cur, f, k, 60 + k)
+    make_record(ident / "random.csv", 8)
+    other = make_record(tmp_path / "other.csv", 9)
+    out = tmp_path / "fit.json"
+    r = rig("fit", str(ident), "--models", "nvep", "--validate", str(other), "--json", str(out),
+            "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc["tests"]) == 4 and len(doc["records"]) == 1
+    preds = doc["validation_records"]["predictions"]
+    assert [p["model"] for p in preds] == ["nvep"]
+    assert preds[0]["origin"].startswith("sine map at 0.5 A"), preds[0]["origin"]

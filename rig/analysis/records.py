@@ -14,6 +14,10 @@ Where predicted parameters come from (``origin`` of every prediction):
 * other records (the ``records`` of a ``rig fit --json`` document): the parameters fitted on the
   record with the nearest current (the same input kind for Spencer's model), never the record
   itself when another is available.
+
+A document with both takes the sine campaign for every model it has (a folder of sine tests
+beside a few chirps predicts the chirps from the sine map, as the paper does), the records for
+the rest (Spencer's model).
 """
 
 from __future__ import annotations
@@ -162,15 +166,15 @@ def predict_records(doc: Mapping[str, Any], recs: Sequence[TimeRecord], models: 
     """Predict every record with every model the document can supply; errors are listed."""
     preds: list[RecordPrediction] = []
     errors: list[dict[str, Any]] = []
-    entries = doc.get("records") or doc.get("tests") or []
-    present = {m for e in entries for m in e.get("models", {})}
+    from_sine = {m for e in doc.get("tests") or [] for m in e.get("models", {})}
+    from_records = {m for e in doc.get("records") or [] for m in e.get("models", {})}
     for rec in recs:
-        for model in [m for m in record_model_list(models) if m in present]:
+        for model in [m for m in record_model_list(models) if m in from_sine | from_records]:
             try:
-                if doc.get("records"):
+                if model not in from_sine or model == "spencer":
+                    if model not in from_records:
+                        continue  # a sine campaign has no input dynamics to identify
                     p, origin = params_from_records(doc, model, rec)
-                elif model == "spencer":
-                    continue  # a sine campaign has no input dynamics to identify
                 else:
                     if rec.current_a is None:
                         raise AnalysisError("the record's current is unknown")
