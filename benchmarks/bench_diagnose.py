@@ -1,7 +1,7 @@
 """Benchmark of ``rig diagnose``: timing on a 54-test campaign, and the confusion table.
 
     python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
-                                        [--skip-table] [--effects A,B] [--json OUT]
+                                        [--skip-table] [--effects A,B] [--pairs] [--json OUT]
 
 **Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
@@ -17,6 +17,10 @@ the small campaigns of the tests (3 currents x 3 frequencies, 3 recorded cycles,
 steps for field lag, a reference run order for remanence; validation campaign 2 x 2 on another
 seed). Rows: the effect hidden; columns: the effects named (a run may name several or none).
 The seeds differ from the ones the method was developed on (1-13) and from the tests' (21-61).
+
+**Pairs** (``--pairs``). Two effects hidden together at the realistic magnitude (``PAIRS``), on
+the seed ``--first-seed``: what is named and the found / true ratios; exit 1 unless both
+effects of every pair are named.
 """
 
 from __future__ import annotations
@@ -140,6 +144,40 @@ def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> 
     return {"rows": rows, "runs": runs}
 
 
+#: two effects hidden together (issue 12: pairs must separate or be reported as not separable)
+PAIRS = (("accumulator", "sensor_delay"), ("friction", "thermal_drift"),
+         ("compliance", "sensor_delay"), ("asymmetry", "friction"), ("backlash", "inertia"),
+         ("cavitation", "remanence"), ("stroke_friction", "accumulator"),
+         ("field_lag", "compliance"))
+
+
+def pairs(seed: int, tmp: Path) -> dict[str, Any]:
+    """Each pair of ``PAIRS`` hidden at the realistic magnitude: what is named, and how well."""
+    runs = []
+    for k, (a, b) in enumerate(PAIRS):
+        sc = S.Scenario({a: dict(S.ALL_MAGNITUDES[a]["realistic"]),
+                         b: dict(S.ALL_MAGNITUDES[b]["realistic"])}, seed, label=f"{a}+{b}")
+        work = tmp / f"pair{k}"
+        ident = S.record(sc, work / "ident")
+        val = S.record(sc, work / "val", validation=True)
+        t0 = time.perf_counter()
+        d = diagnose(load_cases([ident]), load_cases([val]))
+        dt = time.perf_counter() - t0
+        named = [e["name"] for e in d.effects]
+        found = {e["name"]: e["parameters"] for e in d.effects}
+        ratios = {n: {key: found[n][key] / v for key, v in tr.items()
+                      if n in found and isinstance(found[n].get(key), float) and v}
+                  for n, tr in S.truth(sc).items()}
+        both = set(named) == {a, b}
+        runs.append({"pair": [a, b], "seed": seed, "named": named, "both": both,
+                     "found_over_true": ratios, "time_s": dt})
+        shown = "; ".join(f"{n} " + ", ".join(f"{key} {r:.3f}x" for key, r in rs.items())
+                          for n, rs in ratios.items() if rs)
+        print(f"  {a + ' + ' + b:36s} named {', '.join(named) or '(none)':34s} "
+              f"{'both' if both else 'NOT BOTH'}  {shown}  {dt:5.1f} s", flush=True)
+    return {"runs": runs, "both": sum(r["both"] for r in runs), "of": len(runs)}
+
+
 def table(rows: dict[str, dict[str, int]]) -> str:
     """The confusion table in Markdown."""
     cols = [*EFFECT_NAMES, "(none)"]
@@ -163,6 +201,8 @@ def main() -> int:
     ap.add_argument("--skip-timing", action="store_true")
     ap.add_argument("--skip-table", action="store_true")
     ap.add_argument("--json", metavar="OUT", help="write every figure and run as JSON")
+    ap.add_argument("--pairs", action="store_true",
+                    help="also hide two effects at once (the pairs of PAIRS, --first-seed)")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")
@@ -206,8 +246,16 @@ def main() -> int:
             doc["confusion"] = c
             print()
             print(table(c["rows"]))
+        if args.pairs:
+            print(f"pairs: seed {args.first_seed}, realistic magnitudes")
+            pr = pairs(args.first_seed, tmp)
+            doc["pairs"] = pr
+            print(f"  both named: {pr['both']} of {pr['of']}")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    if "pairs" in doc and doc["pairs"]["both"] < doc["pairs"]["of"]:
+        print(f"MISSED: {doc['pairs']['of'] - doc['pairs']['both']} pair(s) not both named")
+        return 1
     if "timing" in doc and not doc["timing"]["pool_same_report"]:
         print("MISSED: the report on the pool differs from the serial one")
         return 1
