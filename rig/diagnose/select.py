@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -388,6 +388,7 @@ def forward_select(
     blocked: dict[str, str] = {}
     ambiguities: list[dict[str, Any]] = []
     hopeless: set[str] = set()
+    rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
     for _ in range(max_effects):
         ctx = context(state, say)
         trials = []
@@ -412,6 +413,7 @@ def forward_select(
             trials.append(tr)
             if not cand.linear and tr.evidence.get("delta_bic_from") == "profile":
                 hopeless.add(cand.name)
+        rounds.append({t.name: float(t.evidence["delta_bic"]) for t in trials})
         ok = [t for t in trials if t.accepted]
         for t in trials:
             if not t.accepted:
@@ -443,7 +445,50 @@ def forward_select(
         state, validation = polish(steps, state, validation, say)
         states[-1] = state
         vstates[-1] = validation
+    nested = {(c.name, g) for c in candidates for g in c.generalizes}
+    ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+#: a candidate not named whose in-sample gain was at least this share of the chosen effect's,
+#: and that lost at least ``TAKEN_UP`` of it once that effect was in the model, is reported as
+#: not told apart from it
+ALIKE_SHARE = 0.25
+TAKEN_UP = 0.7
+
+
+def taken_up(rounds: Sequence[Mapping[str, float]], chosen: Sequence[str],
+             nested: frozenset[tuple[str, str]] | set[tuple[str, str]] = frozenset(),
+             ) -> list[dict[str, Any]]:
+    """The candidates whose gain an accepted effect took up: not separable from it here.
+
+    Round k chose ``chosen[k]``; a candidate X not named that gained (dBIC) at least
+    ``ALIKE_SHARE`` of the chosen effect's gain in round k and kept less than 1 - ``TAKEN_UP``
+    of its own gain in round k + 1 acts on these tests like the chosen effect: whether X is
+    present too cannot be told (the chosen one was preferred for its larger gain).
+    """
+    out: list[dict[str, Any]] = []
+    named = set(chosen)
+    seen: set[str] = set()
+    for k, best in enumerate(chosen):
+        if k + 1 >= len(rounds) or best not in rounds[k]:
+            continue
+        gain = -rounds[k][best]
+        for name, d in rounds[k].items():
+            if name in named or name in seen or gain <= 0.0 or (name, best) in nested \
+                    or (best, name) in nested:
+                continue
+            before = -d
+            after = -rounds[k + 1].get(name, 0.0)
+            if before >= ALIKE_SHARE * gain and after <= (1.0 - TAKEN_UP) * before:
+                seen.add(name)
+                out.append({
+                    "effect": name, "what": f"not separable from {best}",
+                    "reason": (f"on its own it gained dBIC {d:.0f} ({best}: "
+                               f"{rounds[k][best]:.0f}); with {best} in the model "
+                               f"{-after:.0f}: {best} takes up what it explains, so whether "
+                               f"{name} acts too cannot be told from these tests")})
+    return out
 
 
 def polish(

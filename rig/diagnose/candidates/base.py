@@ -34,6 +34,10 @@ class Candidate:
     #: when blocked, whether the open-world term is held back too (a term fitted to what is
     #: left could be this effect under another name)
     blocked_masks_term = True
+    #: the candidates whose model this one contains (a special case of it): once one of them
+    #: is in the model, what this one still gains tests its own extra part, so the two are
+    #: not reported as not separable
+    generalizes: tuple[str, ...] = ()
 
     def blocked(self, ctx: Context) -> str | None:
         """Why the data cannot reveal this effect (None: they can)."""

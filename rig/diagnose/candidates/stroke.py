@@ -409,6 +409,7 @@ class StrokeFriction(Candidate):
 
     name = "stroke_friction"
     linear = True
+    generalizes = ("friction",)  # F1 = F2 = 0
     params = (Param("F0", "force_mid_stroke_N", 1.0, -1000.0, 1000.0),
               Param("F1", "slope_N_mm", 1e-3, -1.0e5, 1.0e5),
               Param("F2", "curvature_N_mm2", 1e-6, -1.0e8, 1.0e8),
