@@ -453,7 +453,7 @@ def forward_select(
 #: a candidate not named whose in-sample gain was at least this share of the chosen effect's,
 #: and that lost at least ``TAKEN_UP`` of it once that effect was in the model, is reported as
 #: not told apart from it
-ALIKE_SHARE = 0.25
+ALIKE_SHARE = 0.5
 TAKEN_UP = 0.7
 
 

@@ -48,17 +48,22 @@ class SensorDelay(Candidate):
         """A force-channel lag does not depend on the damper's state.
 
         The lowest- and the highest-current third of the tests must each show it on their own
-        (score below -10), in the same mode and with time constants within a factor of 1.5:
+        (score below -10), in the mode chosen on every test, with time constants within a
+        factor of 1.5:
         a lag that only the high-current tests want is taking up something else (the residual
         a compliance model leaves at the sharp yield transitions, say).
         """
         cur = np.array([abs(c.current_a or 0.0) for c in cases])
         lo_cut, hi_cut = np.percentile(cur, [100 / 3, 200 / 3])
         out: dict[str, Any] = {}
+        # the mode is chosen once on every test, as for the held-out halves: at these
+        # frequencies a delay and a low-pass of about the same time are the same phase lag,
+        # and a third of the tests may prefer the other by chance
+        mode_opt = prof.estimate()[0]
         for name, w in (("low_current", cur <= lo_cut), ("high_current", cur >= hi_cut)):
             if w.sum() == 0 or w.all():
                 return []
-            pt = prof.estimate(w.astype(float))
+            pt = prof.estimate(w.astype(float), option=mode_opt)
             p = prof.params(pt)
             mode = "delay" if p.get("d", 0.0) > 0 else "lowpass"
             out[name] = {"mode": mode, "time_constant_ms": 1e3 * p["d" if mode == "delay"
