@@ -447,6 +447,8 @@ def forward_select(
         vstates[-1] = validation
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
+    ambiguities.extend(trades_off(rejected, [t.name for t in steps], nested,
+                                  {a["effect"] for a in ambiguities}))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
 
@@ -455,6 +457,38 @@ def forward_select(
 #: not told apart from it
 ALIKE_SHARE = 0.5
 TAKEN_UP = 0.7
+
+
+#: a candidate still gaining at least this much (dBIC) beside the accepted effects but rejected
+#: by the bootstrap alone is reported as trading off with them
+TRADE_DBIC = -100.0
+
+
+def trades_off(rejected: Mapping[str, Trial], chosen: Sequence[str],
+               nested: set[tuple[str, str]], already: set[str]) -> list[dict[str, Any]]:
+    """Candidates a bootstrap rejected alone beside accepted effects: not separable from them.
+
+    With the accepted effects in the model such a candidate still pays for itself in sample
+    and passes the held-out, validation and physical checks, but its estimate does not hold
+    under resampling the tests: it trades off with what is already there (a series spring and
+    a force delay both tilt the loops).
+    """
+    out: list[dict[str, Any]] = []
+    for name, tr in rejected.items():
+        if any((name, c) in nested or (c, name) in nested for c in chosen):
+            continue  # what it gains beside the effect it contains tests its own extra part
+        others = list(chosen)
+        if not others or name in already or name in chosen:
+            continue
+        d = float(tr.evidence.get("delta_bic", 0.0))
+        if d <= TRADE_DBIC and tr.reasons and all(r.startswith("bootstrap") for r in tr.reasons):
+            out.append({
+                "effect": name, "what": "not separable from " + ", ".join(others),
+                "reason": (f"beside {', '.join(others)} it still gains dBIC {d:.0f} and passes "
+                           "every other piece of evidence, but its estimate does not hold "
+                           "when the tests are resampled: it trades off with "
+                           f"{', '.join(others)} on these tests")})
+    return out
 
 
 def taken_up(rounds: Sequence[Mapping[str, float]], chosen: Sequence[str],

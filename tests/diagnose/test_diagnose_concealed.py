@@ -99,6 +99,48 @@ def test_a_pair_of_effects_is_found(tmp_path: Path) -> None:
     assert rep["final"]["validation_force_error"] < rep["baseline"]["validation_force_error"]
 
 
+@pytest.mark.parametrize("seed", [57, 59])
+def test_a_series_spring_and_a_force_delay_separate_or_are_reported_alike(
+    tmp_path: Path, seed: int
+) -> None:
+    # a series spring and a force delay both tilt the loops: the diagnosis must name both or
+    # say that the delay cannot be told apart beside the spring. Seed 57: the compliance is
+    # named and the delay, stable nowhere under the bootstrap, is reported as not separable;
+    # seed 59: both named (before the delay's current-dependence check held the mode chosen
+    # on every test, both seeds named the compliance alone and said nothing of the delay)
+    sc = Scenario({"compliance": dict(MAGNITUDES["compliance"]["realistic"]),
+                   "sensor_delay": dict(MAGNITUDES["sensor_delay"]["realistic"])}, seed)
+    rep = run(sc, tmp_path)
+    found = {e["name"]: e["parameters"] for e in rep["effects"]}
+    alike = {n["effect"]: n.get("what", "") for n in rep["not_identifiable"]}
+    assert "compliance" in found, (list(found), rep["rejected"])
+    if "sensor_delay" not in found:
+        assert alike.get("sensor_delay") == "not separable from compliance", alike
+    assert set(found) <= {"compliance", "sensor_delay"}, list(found)
+    for name in found:
+        key, lo, hi = TOLERANCE[name]
+        # a low-pass of time constant tau is the delay's phase lag at these frequencies
+        value = found[name].get(key, found[name].get("time_constant_ms"))
+        assert lo <= value / truth(sc)[name][key] <= hi, (name, found[name])
+
+
+def test_taken_up_reports_a_candidate_an_accepted_effect_explains() -> None:
+    from rig.diagnose.select import taken_up
+
+    rounds = [{"inertia": -900.0, "backlash": -16000.0, "friction": -300.0,
+               "stroke_friction": -880.0},
+              {"backlash": -2000.0, "friction": -290.0, "stroke_friction": -50.0}]
+    out = taken_up(rounds, ["inertia"], {("stroke_friction", "friction")})
+    # backlash lost 87 % of its gain once inertia was in: not told apart; friction kept its
+    # gain (and had a third of inertia's: too little to count); stroke_friction lost its gain
+    # but is checked as nested only against friction, so it counts here
+    assert [(o["effect"], o["what"]) for o in out] == [
+        ("backlash", "not separable from inertia"),
+        ("stroke_friction", "not separable from inertia")]
+    assert taken_up(rounds, ["inertia"], {("stroke_friction", "inertia")})[1:] == []
+    assert taken_up(rounds[:1], ["inertia"]) == []  # no round after the choice: nothing to say
+
+
 def test_spring_and_mass_at_one_frequency_are_not_identifiable(tmp_path: Path) -> None:
     sc = Scenario({"accumulator": dict(MAGNITUDES["accumulator"]["realistic"])}, 56,
                   extra={"frequencies_Hz": [2.0]})
