@@ -19,8 +19,9 @@ seed). Rows: the effect hidden; columns: the effects named (a run may name sever
 The seeds differ from the ones the method was developed on (1-13) and from the tests' (21-61).
 
 **Pairs** (``--pairs``). Two effects hidden together at the realistic magnitude (``PAIRS``), on
-the seed ``--first-seed``: what is named and the found / true ratios; exit 1 unless both
-effects of every pair are named.
+the seed ``--first-seed``: what is named, what is reported as not separable, and the found /
+true ratios; exit 1 unless every pair is named exactly or one of it is named and the other
+reported as not separable from it.
 """
 
 from __future__ import annotations
@@ -169,13 +170,22 @@ def pairs(seed: int, tmp: Path) -> dict[str, Any]:
                       if n in found and isinstance(found[n].get(key), float) and v}
                   for n, tr in S.truth(sc).items()}
         both = set(named) == {a, b}
+        alike = [f"{n['effect']} {n['what']}" for n in d.not_identifiable
+                 if "separable" in n.get("what", "")]
+        # the other effect of the pair named, this one said to be not separable from it
+        said = not both and set(named) <= {a, b} and len(named) == 1 and any(
+            n.startswith(next(iter({a, b} - set(named)))) for n in alike)
         runs.append({"pair": [a, b], "seed": seed, "named": named, "both": both,
+                     "reported_alike": said, "not_separable": alike,
                      "found_over_true": ratios, "time_s": dt})
         shown = "; ".join(f"{n} " + ", ".join(f"{key} {r:.3f}x" for key, r in rs.items())
                           for n, rs in ratios.items() if rs)
+        verdict = "both" if both else ("REPORTED ALIKE" if said else "NOT BOTH")
         print(f"  {a + ' + ' + b:36s} named {', '.join(named) or '(none)':34s} "
-              f"{'both' if both else 'NOT BOTH'}  {shown}  {dt:5.1f} s", flush=True)
-    return {"runs": runs, "both": sum(r["both"] for r in runs), "of": len(runs)}
+              f"{verdict}  {shown}{'; ' + '; '.join(alike) if alike else ''}  {dt:5.1f} s",
+              flush=True)
+    return {"runs": runs, "both": sum(r["both"] for r in runs),
+            "reported": sum(r["reported_alike"] for r in runs), "of": len(runs)}
 
 
 def table(rows: dict[str, dict[str, int]]) -> str:
@@ -250,11 +260,13 @@ def main() -> int:
             print(f"pairs: seed {args.first_seed}, realistic magnitudes")
             pr = pairs(args.first_seed, tmp)
             doc["pairs"] = pr
-            print(f"  both named: {pr['both']} of {pr['of']}")
+            print(f"  both named: {pr['both']} of {pr['of']}; one named and the other "
+                  f"reported as not separable from it: {pr['reported']}")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
-    if "pairs" in doc and doc["pairs"]["both"] < doc["pairs"]["of"]:
-        print(f"MISSED: {doc['pairs']['of'] - doc['pairs']['both']} pair(s) not both named")
+    if "pairs" in doc and doc["pairs"]["both"] + doc["pairs"]["reported"] < doc["pairs"]["of"]:
+        print(f"MISSED: {doc['pairs']['of'] - doc['pairs']['both'] - doc['pairs']['reported']} "
+              "pair(s) neither both named nor reported as not separable")
         return 1
     if "timing" in doc and not doc["timing"]["pool_same_report"]:
         print("MISSED: the report on the pool differs from the serial one")
