@@ -107,6 +107,15 @@ def _same(a: Any, b: Any) -> bool:
     return bool(_no_timing(json.loads(json_text(a))) == _no_timing(json.loads(json_text(b))))
 
 
+def record_and_diagnose(sc: S.Scenario, work: Path) -> tuple[Any, float]:
+    """Simulate the scenario's identification and validation campaigns; diagnose them (s)."""
+    ident = S.record(sc, work / "ident")
+    val = S.record(sc, work / "val", validation=True)
+    t0 = time.perf_counter()
+    d = diagnose(load_cases([ident]), load_cases([val]))
+    return d, time.perf_counter() - t0
+
+
 def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> dict[str, Any]:
     """Hide each effect (two magnitudes, each seed) and count what the diagnosis names.
 
@@ -125,12 +134,7 @@ def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> 
     for s in null_seeds if effects is None or "none" in effects else []:
         scenarios.append(("none", S.Scenario({}, s)))
     for k, (row, sc) in enumerate(scenarios):
-        work = tmp / f"run{k}"
-        ident = S.record(sc, work / "ident")
-        val = S.record(sc, work / "val", validation=True)
-        t0 = time.perf_counter()
-        d = diagnose(load_cases([ident]), load_cases([val]))
-        dt = time.perf_counter() - t0
+        d, dt = record_and_diagnose(sc, tmp / f"run{k}")
         named = [e["name"] for e in d.effects]
         counts = rows.setdefault(row, {"runs": 0})
         counts["runs"] += 1
@@ -158,12 +162,7 @@ def pairs(seed: int, tmp: Path) -> dict[str, Any]:
     for k, (a, b) in enumerate(PAIRS):
         sc = S.Scenario({a: dict(S.ALL_MAGNITUDES[a]["realistic"]),
                          b: dict(S.ALL_MAGNITUDES[b]["realistic"])}, seed, label=f"{a}+{b}")
-        work = tmp / f"pair{k}"
-        ident = S.record(sc, work / "ident")
-        val = S.record(sc, work / "val", validation=True)
-        t0 = time.perf_counter()
-        d = diagnose(load_cases([ident]), load_cases([val]))
-        dt = time.perf_counter() - t0
+        d, dt = record_and_diagnose(sc, tmp / f"pair{k}")
         named = [e["name"] for e in d.effects]
         found = {e["name"]: e["parameters"] for e in d.effects}
         ratios = {n: {key: found[n][key] / v for key, v in tr.items()
