@@ -171,9 +171,10 @@ def pairs(seed: int, tmp: Path) -> dict[str, Any]:
         both = set(named) == {a, b}
         alike = [f"{n['effect']} {n['what']}" for n in d.not_identifiable
                  if "separable" in n.get("what", "")]
-        # the other effect of the pair named, this one said to be not separable from it
-        said = not both and set(named) <= {a, b} and len(named) == 1 and any(
-            n.startswith(next(iter({a, b} - set(named)))) for n in alike)
+        # one of the pair named alone, the other said to be not separable from it
+        said = len(named) == 1 and named[0] in (a, b) and any(
+            n["effect"] == (b if named[0] == a else a)
+            and n.get("what") == f"not separable from {named[0]}" for n in d.not_identifiable)
         runs.append({"pair": [a, b], "seed": seed, "named": named, "both": both,
                      "reported_alike": said, "not_separable": alike,
                      "found_over_true": ratios, "time_s": dt})

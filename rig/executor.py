@@ -318,16 +318,17 @@ class DaskExecutor(Executor[T, R]):
 MIN_POOL_TESTS = 8
 
 
-def pool_workers(workers: int | None, tests: int | None = None) -> int:
+def pool_workers(workers: int | None, tests: int | None = None,
+                 min_tests: int = MIN_POOL_TESTS) -> int:
     """The local processes for ``--workers``, checked.
 
-    None: the cores this process may use, or 1 for fewer than :data:`MIN_POOL_TESTS` tests.
+    None: the cores this process may use, or 1 for fewer than ``min_tests`` tests.
     """
     if workers is not None and workers < 1:
         raise InputError(f"--workers: expected a positive number of workers, got {workers}")
     n = workers or default_workers()
     if workers is None and tests is not None:
-        n = min(n, max(1, tests)) if tests >= MIN_POOL_TESTS else 1
+        n = min(n, max(1, tests)) if tests >= min_tests else 1
     return n
 
 

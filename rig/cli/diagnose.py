@@ -179,7 +179,7 @@ def _run(args: argparse.Namespace) -> int:
     # the pool pays from a few dozen tests on (measured: 13 tests 12 s serial, 14-16 s on two
     # workers; 54 tests 56 s serial, 38 s on two); below, the default is this process
     n = _count(args.paths, args.validate) if args.workers is None else None
-    workers = pool_workers(args.workers, n if (n or 0) >= MIN_POOL_TESTS else 1)
+    workers = pool_workers(args.workers, n, MIN_POOL_TESTS)
     against = None
     if args.against:
         from sim.config import load_sim_config

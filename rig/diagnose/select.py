@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -446,6 +446,7 @@ def forward_select(
         states[-1] = state
         vstates[-1] = validation
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
+    nested |= {(g, c) for c, g in nested}  # either way round
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     ambiguities.extend(trades_off(rejected, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
@@ -465,7 +466,8 @@ TRADE_DBIC = -100.0
 
 
 def trades_off(rejected: Mapping[str, Trial], chosen: Sequence[str],
-               nested: set[tuple[str, str]], already: set[str]) -> list[dict[str, Any]]:
+               nested: Collection[tuple[str, str]], already: Collection[str]
+               ) -> list[dict[str, Any]]:
     """Candidates a bootstrap rejected alone beside accepted effects: not separable from them.
 
     With the accepted effects in the model such a candidate still pays for itself in sample
@@ -474,32 +476,30 @@ def trades_off(rejected: Mapping[str, Trial], chosen: Sequence[str],
     a force delay both tilt the loops).
     """
     out: list[dict[str, Any]] = []
+    others = ", ".join(chosen)
     for name, tr in rejected.items():
-        if any((name, c) in nested or (c, name) in nested for c in chosen):
-            continue  # what it gains beside the effect it contains tests its own extra part
-        others = list(chosen)
-        if not others or name in already or name in chosen:
+        # beside the effect it contains, what it gains tests its own extra part
+        if not chosen or name in already or any((name, c) in nested for c in chosen):
             continue
         d = float(tr.evidence.get("delta_bic", 0.0))
         if d <= TRADE_DBIC and tr.reasons and all(r.startswith("bootstrap") for r in tr.reasons):
             out.append({
-                "effect": name, "what": "not separable from " + ", ".join(others),
-                "reason": (f"beside {', '.join(others)} it still gains dBIC {d:.0f} and passes "
-                           "every other piece of evidence, but its estimate does not hold "
-                           "when the tests are resampled: it trades off with "
-                           f"{', '.join(others)} on these tests")})
+                "effect": name, "what": f"not separable from {others}",
+                "reason": (f"beside {others} it still gains dBIC {d:.0f} and passes every "
+                           "other piece of evidence, but its estimate does not hold when the "
+                           f"tests are resampled: it trades off with {others} on these tests")})
     return out
 
 
 def taken_up(rounds: Sequence[Mapping[str, float]], chosen: Sequence[str],
-             nested: frozenset[tuple[str, str]] | set[tuple[str, str]] = frozenset(),
+             nested: Collection[tuple[str, str]] = (),
              ) -> list[dict[str, Any]]:
     """The candidates whose gain an accepted effect took up: not separable from it here.
 
     Round k chose ``chosen[k]``; a candidate X not named that gained (dBIC) at least
     ``ALIKE_SHARE`` of the chosen effect's gain in round k and kept less than 1 - ``TAKEN_UP``
     of its own gain in round k + 1 acts on these tests like the chosen effect: whether X is
-    present too cannot be told (the chosen one was preferred for its larger gain).
+    present too cannot be told. ``nested`` holds (a, b) both ways round when a contains b.
     """
     out: list[dict[str, Any]] = []
     named = set(chosen)
@@ -509,8 +509,7 @@ def taken_up(rounds: Sequence[Mapping[str, float]], chosen: Sequence[str],
             continue
         gain = -rounds[k][best]
         for name, d in rounds[k].items():
-            if name in named or name in seen or gain <= 0.0 or (name, best) in nested \
-                    or (best, name) in nested:
+            if name in named or name in seen or gain <= 0.0 or (name, best) in nested:
                 continue
             before = -d
             after = -rounds[k + 1].get(name, 0.0)

@@ -248,7 +248,7 @@ class EndStop(Candidate):
         steps.update({"xc" if k == "kc" else "xr": 0.04 for k in active})
         steps["w"] = 0.4
         gp = pattern_search(ctx, self.name, gp, steps, dict.fromkeys(steps, True), halvings=3)
-        gp = self._valley(ctx, gp, list(steps))
+        gp = self._valley(ctx, gp, list(steps), xc_max, xr_max)
         jb = gp.best(ctx.null, ones, ctx.neff)[0]
         best = gp.points[jb]
         eff = ctx.with_effect(self.name, best)
@@ -259,7 +259,8 @@ class EndStop(Candidate):
         prof.q_start = qn
         return prof
 
-    def _valley(self, ctx: Context, gp: GridProfile, keys: list[str]) -> GridProfile:
+    def _valley(self, ctx: Context, gp: GridProfile, keys: list[str], xc_max: float,
+                xr_max: float) -> GridProfile:
         """Nelder-Mead from the compass search's best point, over the stiffnesses and geometry.
 
         The optimum is a narrow valley along which contact point, onset and stiffness move
@@ -274,9 +275,8 @@ class EndStop(Candidate):
         start = dict(gp.points[gp.best(ctx.null, ones, ctx.neff)[0]])
         if any(start.get(k, 0.0) <= 0.0 for k in keys):
             return gp
-        hi = {"kc": END_STOP_K_MAX, "kr": END_STOP_K_MAX,
-              "xc": max(float(np.max(c.x)) for c in ctx.cases),
-              "xr": max(float(np.max(-c.x)) for c in ctx.cases), "w": math.inf}
+        hi = {"kc": END_STOP_K_MAX, "kr": END_STOP_K_MAX, "xc": xc_max, "xr": xr_max,
+              "w": math.inf}
         found: list[GridProfile] = []
         # groups of coordinates moved by one factor each
         stiff = [k for k in keys if k in ("kc", "kr")]
