@@ -30,6 +30,7 @@ from scipy.signal import savgol_filter
 from rig.analysis.fitting import FitData, FitResult, ceq_weights, fit_model
 from rig.analysis.models import Motion
 from rig.analysis.pipeline import TestAnalysis, prepare_test
+from rig.analysis.reversal import travel_since_reversal
 from rig.analysis.signal import fourier_kinematics
 from rig.core.errors import InputError, RecordingError
 from rig.inputs import read_inputs
@@ -76,6 +77,7 @@ class Case:
     record_s: float = math.nan  # duration of the whole recording (heating between tests)
     mean_temperature_c: float | None = None  # over the steady window, when recorded
     _harm: tuple[Array, Array, Array] | None = field(default=None, repr=False)
+    _rev: tuple[Array, Array] | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -117,6 +119,23 @@ class Case:
         v = Cs @ (kw * be) - Ss @ (kw * al) + self.coef[1]
         acc = -(Cs @ (kw * kw * al) + Ss @ (kw * kw * be))
         return x, v, acc
+
+    @property
+    def vmax(self) -> float:
+        """Peak speed of the window [m/s]."""
+        return float(np.max(np.abs(self.v))) if self.n else 0.0
+
+    def reversal_travel(self) -> tuple[Array, Array]:
+        """Travel since the last reversal [m] and the direction since it (+-1), per sample.
+
+        From the rod's position: a reversal is an extreme past which it moves back by more
+        than 0.5 % of the amplitude (noise makes none); the window is taken as periodic
+        before its first extreme (it holds whole cycles).
+        """
+        if self._rev is None:
+            h = max(0.005 * abs(self.amplitude_m), 1e-6)
+            self._rev = travel_since_reversal(self.x, h)
+        return self._rev
 
     def label(self) -> str:
         """Short description: current and frequency."""

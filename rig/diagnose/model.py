@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from rig.analysis import kernels
+from rig.analysis import kernels, reversal
 from rig.diagnose.cases import Case
 from rig.diagnose.rod import MAX_STEP_S, loose_rod
 
@@ -59,6 +59,8 @@ PARAM_KEYS: dict[str, tuple[str, ...]] = {
     "asymmetry": ("ay", "ac", "a"),      # 1: yield, viscous, both parts x (1 + a sgn v)
     "end_stop": ("kc", "kr", "xc", "xr", "w"),  # N/m per stop, contact points [m], onset [m]
     "stroke_friction": ("F0", "F1", "F2", "vs"),  # N, N/m, N/m^2, m/s
+    # N: profile coefficients over the travel since the last reversal (rig.analysis.reversal)
+    "reversal_travel": reversal.keys(True),
 }
 
 CAVITATION_SOFTNESS_N = 20.0
@@ -198,6 +200,16 @@ class View:
     ac: float = 0.0  # asymmetry of the viscous part
 
 
+def reversal_travel_force(case: Case, p: Mapping[str, float], sel: Array | None,
+                          v: Array) -> Array:
+    """The force localised in the travel since the last reversal, on the samples ``sel``."""
+    s = case.reversal_travel()[0]
+    if sel is not None:
+        s = s[sel]
+    return reversal.reversal_force(p, s, reversal.direction(v, case.vmax),
+                                   float(case.current_a or 0.0))
+
+
 def _get(eff: Effects, name: str, key: str, default: float = 0.0) -> float:
     p = eff.get(name)
     if p is None:
@@ -312,6 +324,8 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
         add = add + end_stop_force(eff, x)
     if "stroke_friction" in eff:
         add = add + stroke_friction_force(eff, x, v)
+    if "reversal_travel" in eff:
+        add = add + reversal_travel_force(case, eff["reversal_travel"], sel, v)
     y = yF - add
     fit = contact
     cap_arr = None

@@ -122,6 +122,25 @@ def repeats(cases: Sequence[Case], residuals: Sequence[Array]) -> str | None:
     return None
 
 
+def repeatable_share(state0: Any, state1: Any, ev: dict[str, Any], least: float,
+                     power: int = 1) -> list[str]:
+    """Why the step from ``state0`` to ``state1`` removes too little of what repeats (or []).
+
+    The share is of the repeatable force error (``power`` 1) or of its square (2: energy).
+    """
+    r0 = _repeatable(state0.cases, state0.residuals())
+    r1 = _repeatable(state1.cases, state1.residuals())
+    if r0 is None or r1 is None:
+        return []
+    share = 1.0 - (r1[0] / r0[0]) ** power if r0[0] > 0 else 0.0
+    what = "repeatable residual" + (" energy" if power == 2 else "")
+    ev["repeatable_removed" + ("_energy" if power == 2 else "")] = share
+    if not share >= least:
+        return [f"materiality: it removes {100 * share:.1f} % of the {what} "
+                f"(needs {100 * least:.0f} %)"]
+    return []
+
+
 class Unexplained(Candidate):
     """A sparse force over the open-world library (see the module docs)."""
 
@@ -235,16 +254,7 @@ class Unexplained(Candidate):
 
     def materiality(self, state0: Any, state1: Any, ev: dict[str, Any]) -> list[str]:
         """Share of the repeatable residual the accepted term removes (``state``: select.State)."""
-        r0 = _repeatable(state0.cases, state0.residuals())
-        r1 = _repeatable(state1.cases, state1.residuals())
-        if r0 is None or r1 is None:
-            return []
-        share = 1.0 - r1[0] / r0[0] if r0[0] > 0 else 0.0
-        ev["repeatable_removed"] = share
-        if not share >= MATERIAL_SHARE:
-            return [f"materiality: it removes {100 * share:.1f} % of the repeatable residual "
-                    f"(needs {100 * MATERIAL_SHARE:.0f} %)"]
-        return []
+        return repeatable_share(state0, state1, ev, MATERIAL_SHARE)
 
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """The coefficient of each chosen term in newtons."""
@@ -388,10 +398,6 @@ def try_unexplained(state: Any, validation: Any, log: Callable[[str], None],
     ctx = S.context(state, log)
     cand = Unexplained()
     tr = S.assess(cand, ctx, state, validation, seed)
-    if tr.state is not None:
-        more = cand.materiality(state, tr.state, tr.evidence)
-        tr.reasons += more
-        tr.accepted = tr.accepted and not more
     log(f"  unexplained    dBIC {tr.evidence['delta_bic']:10.1f}  terms "
         f"{', '.join(cand.terms or ()) or 'none'}  "
         f"{'accepted' if tr.accepted else 'rejected: ' + '; '.join(tr.reasons)}")

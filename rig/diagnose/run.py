@@ -41,7 +41,7 @@ Array = np.ndarray
 
 EFFECT_NAMES = ("accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
                 "compliance", "sensor_delay", "backlash", "cavitation", "asymmetry", "end_stop",
-                "stroke_friction")
+                "stroke_friction", "reversal_travel")
 
 
 def _mean(xs: Sequence[float]) -> float | None:

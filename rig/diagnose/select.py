@@ -200,6 +200,12 @@ def _primary_values(cand: Candidate, p: dict[str, float]) -> dict[str, float]:
     return {k: p.get(k, 0.0) for k in keys}
 
 
+def _change(cand: Candidate, a: Mapping[str, float], b: Mapping[str, float]) -> float:
+    """Largest relative change of the primary parameters (of all, when it names none)."""
+    return max((abs(b[k] - a[k]) / max(abs(a[k]), 1e-300) for k in cand.primary or tuple(a)),
+               default=0.0)
+
+
 def assess(
     cand: Candidate, ctx: Context, state: State, validation: State | None, seed: int = 0,
 ) -> Trial:
@@ -229,8 +235,7 @@ def assess(
             p1 = cand.profile(ctx1)
             pt1 = p1.estimate()
             params1 = p1.params(pt1)
-            change = max(abs(params1[k] - params[k]) / max(abs(params[k]), 1e-300)
-                         for k in cand.primary)
+            change = _change(cand, params, params1)
             params, option, prof, pt = params1, p1.labels[pt1[0]], p1, pt1
             new = refit(new, ctx.with_effect(cand.name, params), prof.q_start)
             if change < 0.01:
@@ -347,6 +352,7 @@ def assess(
                        "or a bound, or the 90% interval wider than the estimate)")
     if len(prof.options) > 1:
         ev["option_scores"] = {lab: prof.option_score(o) for o, lab in enumerate(prof.labels)}
+    reasons += cand.materiality(state, new, ev)
     tr = Trial(cand.name, cand, params, option, new, ev, not reasons, reasons, prof, pt)
     tr.evidence["validation_state"] = val_state
     return tr
@@ -547,8 +553,7 @@ def polish(
             for _ in range(3):
                 p1 = tr.candidate.profile(replace(ctx, q=[e.q for e in new.evals]))
                 params1 = p1.params(p1.estimate())
-                change = max(abs(params1[k] - params[k]) / max(abs(params[k]), 1e-300)
-                             for k in tr.candidate.primary)
+                change = _change(tr.candidate, params, params1)
                 params = params1
                 effects[tr.name] = dict(params)
                 new = refit(new, effects)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from rig.analysis import reversal
 from rig.core.errors import ConfigError, InputError
 from rig.core.files import replace_atomically
 from rig.diagnose.cases import Case
@@ -115,6 +116,16 @@ def effects_from_sim(cfg: Any) -> dict[str, dict[str, float]]:
         side = 1.0 if cav.stroke == "compression" else -1.0
         area = piston - rod if side > 0 else piston
         out["cavitation"] = {"cap": (pabs - pv) * area, "kappa": rod / V, "side": side}
+    rt = p.reversal_travel
+    if rt.enabled:
+        # the simulator's profile read at the diagnosis' knots (exact when they coincide)
+        kn = np.array(reversal.KNOTS_M[:-1])
+        sim_knots = [v * 1e-3 for v in rt.travel_mm]
+        f0 = reversal.profile_at(sim_knots, rt.force_N, rt.force_per_A_N, kn, 0.0)
+        f1 = reversal.profile_at(sim_knots, rt.force_N, rt.force_per_A_N, kn, 1.0) - f0
+        out["reversal_travel"] = {
+            **{k: float(v) for k, v in zip(reversal.keys(False), f0, strict=True)},
+            **{k + " I": float(v) for k, v in zip(reversal.keys(False), f1, strict=True)}}
     ow = getattr(p, "unexplained", None)
     if ow is not None and ow.enabled and ow.terms_N:
         out["unexplained"] = {**{k: float(v) for k, v in ow.terms_N.items()},
@@ -172,6 +183,8 @@ def _fmt(v: Any) -> str:
         if not math.isfinite(v):
             raise ValueError(f"non-finite value {v} in the sim config")
         return repr(float(f"{v:.8g}"))
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(float(e)) for e in v) + "]"
     return '"' + str(v).replace('"', '\\"') + '"'
 
 
@@ -284,6 +297,13 @@ def _stroke_tables(effects: Mapping[str, Mapping[str, float]]) -> dict[str, dict
                                       "slope_N_mm": f.get("F1", 0.0) * 1e-3,
                                       "curvature_N_mm2": f.get("F2", 0.0) * 1e-6,
                                       "smoothing_mm_s": f.get("vs", 1e-3) * 1e3}
+    if "reversal_travel" in effects:
+        r = effects["reversal_travel"]
+        names = [k[: -len(" mm")] for k in reversal.keys(False)]
+        t["plant.reversal_travel"] = {
+            "enabled": True, "travel_mm": [k * 1e3 for k in reversal.KNOTS_M],
+            "force_N": [float(r.get(f"{n} mm", 0.0)) for n in names] + [0.0],
+            "force_per_A_N": [float(r.get(f"{n} mm I", 0.0)) for n in names] + [0.0]}
     return t
 
 

@@ -8,6 +8,7 @@ friction. ``docs/physics.md`` gives every equation.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable
 from typing import Literal
@@ -17,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 EFFECTS: tuple[str, ...] = (
     "accumulator", "inertia", "friction", "thermal_drift", "field_lag", "remanence",
     "compliance", "sensor_delay", "backlash", "cavitation", "asymmetry", "end_stop",
-    "stroke_friction", "unexplained",
+    "stroke_friction", "reversal_travel", "unexplained",
 )
 
 DamperModel = Literal["nvep", "hysteretic_biviscous", "bouc_wen"]
@@ -283,6 +284,38 @@ class UnexplainedConfig(_Strict):
         return self
 
 
+class ReversalTravelConfig(_Strict):
+    """A force over the travel since the last velocity reversal (``rig.analysis.reversal``).
+
+    In the direction of motion, piecewise linear through ``force_N[j] + force_per_A_N[j] I`` at
+    the travels ``travel_mm[j]`` since the reversal (increasing, from 0), zero from the last
+    travel on (its forces must be 0). The default: the yield force 150 N/A short over the first
+    0.3 mm after every reversal, recovered by 0.5 mm (the fluid re-forming its chains after the
+    flow reverses). Added on the load cell's signal, as the diagnosis models it.
+    """
+
+    enabled: bool = False
+    travel_mm: list[float] = Field(default_factory=lambda: [0.0, 0.05, 0.3, 0.5])
+    force_N: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    force_per_A_N: list[float] = Field(default_factory=lambda: [-150.0, -150.0, -150.0, 0.0])
+
+    @model_validator(mode="after")
+    def _check_profile(self) -> ReversalTravelConfig:
+        s = self.travel_mm
+        if len(s) < 2 or s[0] != 0.0 or any(not b > a for a, b in itertools.pairwise(s)):
+            raise ValueError("field 'reversal_travel.travel_mm': expected two or more travels, "
+                             "increasing from 0")
+        for name in ("force_N", "force_per_A_N"):
+            vals = getattr(self, name)
+            if len(vals) != len(s):
+                raise ValueError(f"field 'reversal_travel.{name}': expected {len(s)} values "
+                                 "(one per travel_mm)")
+            if not all(math.isfinite(v) for v in vals) or vals[-1] != 0.0:
+                raise ValueError(f"field 'reversal_travel.{name}': expected finite forces, "
+                                 "0 at the last travel (the profile's end)")
+        return self
+
+
 class CavitationConfig(_Strict):
     """Force saturation when the low-pressure chamber reaches vapour pressure."""
 
@@ -366,6 +399,7 @@ class PlantConfig(_Strict):
     asymmetry: AsymmetryConfig = Field(default_factory=AsymmetryConfig)
     end_stop: EndStopConfig = Field(default_factory=EndStopConfig)
     stroke_friction: StrokeFrictionConfig = Field(default_factory=StrokeFrictionConfig)
+    reversal_travel: ReversalTravelConfig = Field(default_factory=ReversalTravelConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
     @model_validator(mode="after")

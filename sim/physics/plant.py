@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig.analysis.reversal import ReversalTracker, direction, profile_at
 from sim.physics import kernel as K
 from sim.physics import unexplained
 from sim.physics.config import Law, PlantConfig
@@ -119,6 +120,7 @@ class PhysicsPlant:
         K._update_params(self.P, self.LAW, self.S)
         self._hist_t = np.empty(0)
         self._hist_F = np.empty(0)
+        self._travel = ReversalTracker()  # the travel since the last reversal (reversal_travel)
         self._ref = np.zeros(1)   # the program table (P_PROG_ON)
         self.P[K.P_PROG_STOP] = -1.0
         self.trace: Trace | None = None
@@ -480,6 +482,13 @@ class PhysicsPlant:
         x = out[:, K.C_XA].copy()
         F = self._delayed(t, out[:, K.C_FSENS].copy())
         cur = out[:, K.C_I].copy()
+        rt = c.reversal_travel
+        if rt.enabled:
+            s_m, _d = self._travel.step(out[:, K.C_XA])
+            v_peak = 2.0 * math.pi * float(self.P[K.P_FREQ]) * float(self.P[K.P_AMP_CMD])
+            v_peak = v_peak if v_peak > 0 else float(np.max(np.abs(out[:, K.C_VA])))
+            F = F + direction(out[:, K.C_VA], v_peak) * profile_at(
+                [v * 1e-3 for v in rt.travel_mm], rt.force_N, rt.force_per_A_N, s_m, cur)
         if c.unexplained.enabled:
             F = F + unexplained.force(c.unexplained, out[:, K.C_XA], out[:, K.C_VA], cur,
                                       float(self.P[K.P_AMP_CMD]), float(self.P[K.P_FREQ]))

@@ -13,6 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from rig.analysis.reversal import profile_at
+from rig.diagnose.candidates.reversal import TRAVELS_M
 from sequences.campaign import Campaign
 from sim.config import SimConfig
 from sim.physics.config import PlantConfig
@@ -45,6 +49,11 @@ STROKE_MAGNITUDES: dict[str, dict[str, dict[str, Any]]] = {
                                            "rebound_mm": 23.5}},
     "stroke_friction": {"realistic": {},
                         "weak": {"force_N": 10.0, "slope_N_mm": 0.4, "curvature_N_mm2": 0.015}},
+    # the default profile (-150 N/A over 0.3 mm, gone by 0.5 mm: knots the diagnosis does not
+    # use) and a weaker one of another shape
+    "reversal_travel": {"realistic": {},
+                        "weak": {"travel_mm": [0.0, 0.15, 0.25], "force_N": [0.0, 0.0, 0.0],
+                                 "force_per_A_N": [-80.0, -80.0, 0.0]}},
 }
 ALL_MAGNITUDES = {**MAGNITUDES, **STROKE_MAGNITUDES}
 
@@ -186,6 +195,11 @@ def truth(sc: Scenario) -> dict[str, dict[str, float]]:
             sf = cfg.stroke_friction
             out[name] = {"force_mid_stroke_N": sf.force_N, "slope_N_mm": sf.slope_N_mm,
                          "curvature_N_mm2": sf.curvature_N_mm2}
+        elif name == "reversal_travel":
+            rt = cfg.reversal_travel
+            f = profile_at([v * 1e-3 for v in rt.travel_mm], rt.force_N, rt.force_per_A_N,
+                           TRAVELS_M, 1.0)
+            out[name] = {"rms_force_N": float(np.sqrt(np.mean(f**2)))}
     return out
 
 
@@ -210,4 +224,8 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     # narrow valley the candidate follows with a Nelder-Mead search)
     "end_stop": ("compression_stiffness_N_mm", 0.85, 1.15),
     "stroke_friction": ("slope_N_mm", 0.8, 1.2),
+    # the profile's RMS force over the first mm at 1 A: the per-test NVEP's own yield
+    # transition takes up the part of the profile nearest the reversal (0.36x found on seed 77
+    # at the default magnitude, 0.31x at the weak one): only the size's order is asserted
+    "reversal_travel": ("rms_force_N", 0.25, 1.2),
 }

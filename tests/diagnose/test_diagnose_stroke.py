@@ -1,4 +1,5 @@
-"""rig diagnose on the physics real dampers show: asymmetry, end stops, friction along the stroke.
+"""rig diagnose on the physics real dampers show: asymmetry, end stops, friction along the stroke,
+a force over the travel since each reversal.
 
 Each effect is hidden at the simulated rig's default magnitude in the small campaign of
 ``dg_scenarios`` (3 currents x 3 frequencies, 3 recorded cycles, 1 kHz, seeded noise) with a
@@ -7,8 +8,9 @@ not used while the candidates were developed (that used seeds 1 and 2). Asserted
 is named alone, its parameter within ``dg_scenarios.TOLERANCE`` (found / true: yield asymmetry
 +-15 %, friction slope along the stroke +-20 %, end-stop stiffness +-15 %: 0.92-1.004x on seeds
 501-503 at both magnitudes since the Nelder-Mead search along the valley of contact point,
-onset and stiffness, 0.22-0.67x before it), the force error and the validation force error
-fall. Effect-free campaigns naming nothing (with these candidates
+onset and stiffness, 0.22-0.67x before it; the reversal profile's RMS force 0.25-1.2x, since the
+NVEP's yield transition takes up its part nearest the reversal), the force error and the
+validation force error fall. Effect-free campaigns naming nothing (with these candidates
 in the library) is ``test_diagnose_concealed.test_effect_free_campaigns_name_nothing``.
 ``--write-sim`` carries the three effects: the tables it writes load back to the same model
 parameters.
@@ -29,7 +31,7 @@ from sim.config import load_sim_config
 
 pytestmark = pytest.mark.timeout(600)
 
-SEEDS = {"asymmetry": 71, "end_stop": 73, "stroke_friction": 75}
+SEEDS = {"asymmetry": 71, "end_stop": 73, "stroke_friction": 75, "reversal_travel": 77}
 
 
 def run(sc: Scenario, tmp: Path) -> dict[str, Any]:
@@ -68,3 +70,16 @@ def test_write_sim_carries_the_stroke_effects(tmp_path: Path) -> None:
     assert back["end_stop"]["xc"] == pytest.approx(0.021)
     assert back["end_stop"]["w"] == pytest.approx(8e-4)
     assert back["stroke_friction"] == pytest.approx(effects["stroke_friction"])
+
+
+def test_write_sim_carries_the_reversal_travel_profile(tmp_path: Path) -> None:
+    from rig.analysis.reversal import keys
+
+    coef = {k: (-120.0 if k.endswith(" I") else 15.0) * (1 + j) for j, k in enumerate(keys(True))}
+    tables = sim_tables({"reversal_travel": coef}, {}, [], "K", 3, None)
+    out = tmp_path / "sim.toml"
+    write_sim_config(out, format_toml(tables))
+    cfg = load_sim_config(out)
+    assert cfg.plant.reversal_travel.enabled
+    assert cfg.plant.reversal_travel.travel_mm[-1] == pytest.approx(0.8)
+    assert effects_from_sim(cfg)["reversal_travel"] == pytest.approx(coef)

@@ -8,6 +8,7 @@ effects accepted so far); :mod:`rig.diagnose.profile` holds the profile numerics
 * :mod:`~rig.diagnose.candidates.linear`: inertia, gas spring, seal friction, heating;
 * :mod:`~rig.diagnose.candidates.grid`: force-channel lag, compliance, freeplay, cavitation;
 * :mod:`~rig.diagnose.candidates.stroke`: asymmetry, end stops, friction along the stroke;
+* :mod:`~rig.diagnose.candidates.reversal`: a force localised in the travel since a reversal;
 * :mod:`~rig.diagnose.candidates.between`: field lag, remanence, thermal drift between tests.
 """
 
@@ -31,12 +32,13 @@ from rig.diagnose.candidates.linear import (
     ThermalDrift,
     gas_from_spring,
 )
+from rig.diagnose.candidates.reversal import ReversalTravel
 from rig.diagnose.candidates.stroke import Asymmetry, EndStop, StrokeFriction
 
 #: the per-test candidates, in the order they are tried
 CANDIDATES: tuple[type[Candidate], ...] = (
     Accumulator, Inertia, Friction, StrokeFriction, ThermalDrift, Asymmetry, EndStop, Compliance,
-    SensorDelay, Backlash, Cavitation,
+    SensorDelay, Backlash, Cavitation, ReversalTravel,
 )
 
 __all__ = [
@@ -57,6 +59,7 @@ __all__ = [
     "Inertia",
     "Param",
     "Remanence",
+    "ReversalTravel",
     "SensorDelay",
     "StrokeFriction",
     "ThermalDrift",

@@ -51,6 +51,13 @@ class Candidate:
         """Effect-specific evidence (adds to ``ev``); returns the reasons it fails."""
         return []
 
+    def materiality(self, state0: Any, state1: Any, ev: dict[str, Any]) -> list[str]:
+        """Why the model change from ``state0`` to ``state1`` (select.State) is too small.
+
+        Effect-specific (adds to ``ev``); the default: no test of its own.
+        """
+        return []
+
     def interval(self, key: str, lo: float, hi: float) -> tuple[str, list[float]]:
         """A bootstrap interval of model parameter ``key`` in reported units."""
         q = self.param(key)
