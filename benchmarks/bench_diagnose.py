@@ -195,7 +195,7 @@ def table(rows: dict[str, dict[str, int]]) -> str:
              "thermal_drift": "therm", "field_lag": "lag", "remanence": "reman",
              "compliance": "compl", "sensor_delay": "delay", "backlash": "backl",
              "cavitation": "cavit", "asymmetry": "asym", "end_stop": "stop",
-             "stroke_friction": "sfric", "(none)": "none"}
+             "stroke_friction": "sfric", "reversal_travel": "rev", "(none)": "none"}
     out = ["| hidden \\ named | runs | " + " | ".join(short[c] for c in cols) + " |",
            "|---|---|" + "---|" * len(cols)]
     for row, counts in rows.items():
