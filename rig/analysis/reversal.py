@@ -106,7 +106,8 @@ def travel_since_reversal(x: Array, hysteresis_m: float,
     The reversals are the extremes of ``x`` between which it moves by more than
     ``hysteresis_m`` (noise of that size makes no reversal). Offline: the extreme is found
     after the fact, so ``s`` is exact from the turning point on. Before the first extreme the
-    record is taken as periodic (the last extreme of the record is the one before it) unless
+    motion is taken as periodic (the reversal before it is where the next extreme of the other
+    kind is) unless
     ``periodic`` is False, when those samples get ``s = inf`` (no reversal force).
     """
     n = len(x)
@@ -121,12 +122,16 @@ def travel_since_reversal(x: Array, hysteresis_m: float,
     for i in range(1, n):
         xi = x[i]
         if direction == 0:  # not yet moved by more than the hysteresis
+            # the lowest (highest) point so far is a reversal only if the record came down
+            # (up) to it: the record's first sample is not one
             if xi > x[lo_i] + hysteresis_m:
                 direction, ie = 1, i
-                ext.append(lo_i)
+                if x[0] > x[lo_i] + hysteresis_m:
+                    ext.append(lo_i)
             elif xi < x[hi_i] - hysteresis_m:
                 direction, ie = -1, i
-                ext.append(hi_i)
+                if x[0] < x[hi_i] - hysteresis_m:
+                    ext.append(hi_i)
             else:
                 lo_i = i if xi < x[lo_i] else lo_i
                 hi_i = i if xi > x[hi_i] else hi_i
@@ -153,12 +158,10 @@ def travel_since_reversal(x: Array, hysteresis_m: float,
     s[have] = np.abs(dx[have])
     d[have] = np.sign(dx[have])
     if periodic and len(e) >= 2:
-        # before the first extreme: from the record's last extreme, as if it came before
+        # before the first extreme: from the reversal before it, of the other kind, taken
+        # where the record's next extreme of that kind is (the motion repeats)
         head = ~have
-        ref = x[e[-1]]
-        dxh = x[head] - ref
-        # the last extreme is of the same kind as the one before the first (the direction at
-        # the start is away from it)
+        dxh = x[head] - x[e[1]]
         s[head] = np.abs(dxh)
         d[head] = np.sign(dxh)
     d[d == 0.0] = 1.0
