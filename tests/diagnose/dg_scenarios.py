@@ -225,7 +225,7 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     "end_stop": ("compression_stiffness_N_mm", 0.85, 1.15),
     "stroke_friction": ("slope_N_mm", 0.8, 1.2),
     # the profile's RMS force over the first mm at 1 A: the per-test NVEP's own yield
-    # transition takes up the part of the profile nearest the reversal (0.36x found on seed 77
-    # at the default magnitude, 0.31x at the weak one): only the size's order is asserted
+    # transition takes up the part of the profile nearest the reversal (0.42x found on seed 77
+    # at the default magnitude): only the size's order is asserted
     "reversal_travel": ("rms_force_N", 0.25, 1.2),
 }
