@@ -46,11 +46,17 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.2f} %"
 
 
+def _compact(v: Any) -> str:
+    """A parameter value for the terminal: numbers to four digits, inside lists and tables too."""
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_compact(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_compact(x) for x in v) + "]"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
 def _params(p: dict[str, Any]) -> str:
-    parts = []
-    for k, v in p.items():
-        parts.append(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}")
-    return ", ".join(parts)
+    return ", ".join(f"{k} = {_compact(v)}" for k, v in p.items())
 
 
 def _value(v: Any) -> str:

@@ -22,6 +22,7 @@ from rig.diagnose.candidates import (
     BetweenInput,
     BetweenResult,
     Candidate,
+    reversal,
 )
 from rig.diagnose.cases import Case
 from rig.diagnose.floor import noise_floor
@@ -246,6 +247,9 @@ def diagnose(
         ej["parameters"] = tr.candidate.report(end.effects[tr.name], end.cases)
         if tr.name == openworld.NAME:
             ej["description"] = openworld.describe(end.effects[tr.name], end.cases)
+        elif tr.name == reversal.NAME:
+            ej["description"] = reversal.describe(end.effects[tr.name],
+                                                  ej["parameters"]["at_current_A"])
         effects_json.append(ej)
     tau_final = (lag_ms or 0.0) * 1e-3
     if lag_entry and "name" in lag_entry:

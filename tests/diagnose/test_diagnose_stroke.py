@@ -50,6 +50,8 @@ def test_stroke_effect_is_named_recovered_and_validated(tmp_path: Path, effect: 
     found = rep["effects"][0]["parameters"][key]
     true = truth(sc)[effect][key]
     assert lo <= found / true <= hi, (key, found, true)
+    if effect == "reversal_travel":  # the deficit of the default profile, read out in words
+        assert "smaller than the NVEP's" in rep["effects"][0]["description"]
     assert rep["final"]["force_error"] < rep["baseline"]["force_error"]
     assert rep["final"]["validation_force_error"] < rep["baseline"]["validation_force_error"]
 

@@ -156,11 +156,15 @@ class ReversalTravel(Candidate):
 
 
 def describe(p: Mapping[str, float], i_max: float) -> str:
-    """One sentence for the report."""
+    """One sentence for the report: where the profile is largest, its sign, how far it acts."""
     f = profile_force(p, i_max)
+    f0 = profile_force(p, 0.0)
     j = int(np.argmax(np.abs(f)))
-    return (f"up to {abs(f[j]):.0f} N {'with' if f[j] > 0 else 'against'} the motion at "
-            f"{TRAVELS_M[j] * 1e3:.2f} mm after a reversal ({i_max:g} A)")
+    big = np.nonzero(np.abs(f) >= 0.1 * abs(f[j]))[0] if f[j] else np.array([0])
+    return (f"a force of the travel since each reversal: at {i_max:g} A the damper force is up "
+            f"to {abs(f[j]):.0f} N {'larger' if f[j] > 0 else 'smaller'} than the NVEP's at "
+            f"{TRAVELS_M[j] * 1e3:.2f} mm of travel, over the first "
+            f"{TRAVELS_M[int(big[-1])] * 1e3:.2f} mm; at 0 A at most {np.max(np.abs(f0)):.0f} N")
 
 
 __all__ = ["NAME", "ReversalTravel", "describe", "profile_force", "reversal_view_columns"]
