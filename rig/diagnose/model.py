@@ -173,6 +173,18 @@ def nvep_columns(q: Array, x: Array, v: Array) -> Array:
     return np.column_stack([sve * x, sve * v, svi * v, np.tanh(v / (4.0 * ec)), np.ones_like(v)])
 
 
+def nvep_shape_columns(q: Array, x: Array, v: Array, step: float = 1e-4) -> Array:
+    """Derivatives of the NVEP force along its shape coordinates (log vy, eps_y, eps_c)."""
+    lin = np.array([q[0], q[1], q[2], q[3], q[7]])
+    cols = []
+    for j in (4, 5, 6):
+        up, dn = q.copy(), q.copy()
+        up[j] += step
+        dn[j] -= step
+        cols.append((nvep_columns(up, x, v) - nvep_columns(dn, x, v)) @ lin / (2.0 * step))
+    return np.column_stack(cols)
+
+
 @dataclass
 class View:
     """What the NVEP part of the model sees in one test under a set of effects.

@@ -224,8 +224,8 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     # narrow valley the candidate follows with a Nelder-Mead search)
     "end_stop": ("compression_stiffness_N_mm", 0.85, 1.15),
     "stroke_friction": ("slope_N_mm", 0.8, 1.2),
-    # the profile's RMS force over the first mm at 1 A: the per-test NVEP's own yield
-    # transition takes up the part of the profile nearest the reversal (0.42x found on seed 77
-    # at the default magnitude): only the size's order is asserted
-    "reversal_travel": ("rms_force_N", 0.25, 1.2),
+    # the profile's RMS force over the first mm at 1 A (0.945x on seed 77 since the joint
+    # Gauss-Newton steps with the per-test NVEP; 0.42x before, the NVEP's yield transition
+    # holding part of it)
+    "reversal_travel": ("rms_force_N", 0.8, 1.2),
 }

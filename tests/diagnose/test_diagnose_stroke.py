@@ -8,8 +8,8 @@ not used while the candidates were developed (that used seeds 1 and 2). Asserted
 is named alone, its parameter within ``dg_scenarios.TOLERANCE`` (found / true: yield asymmetry
 +-15 %, friction slope along the stroke +-20 %, end-stop stiffness +-15 %: 0.92-1.004x on seeds
 501-503 at both magnitudes since the Nelder-Mead search along the valley of contact point,
-onset and stiffness, 0.22-0.67x before it; the reversal profile's RMS force 0.25-1.2x, since the
-NVEP's yield transition takes up its part nearest the reversal), the force error and the
+onset and stiffness, 0.22-0.67x before it; the reversal profile's RMS force +-20 %: 0.945x since
+the joint Gauss-Newton steps with the per-test NVEP, 0.42x before), the force error and the
 validation force error fall. Effect-free campaigns naming nothing (with these candidates
 in the library) is ``test_diagnose_concealed.test_effect_free_campaigns_name_nothing``.
 ``--write-sim`` carries the three effects: the tables it writes load back to the same model

@@ -65,20 +65,25 @@ def fit_rows(vw: M.View) -> Array:
 
 def quad_forms(
     ctx: Context, regress: Regressor, keys: tuple[str, ...],
-    lower: Array, upper: Array, fixed: dict[str, float] | None = None,
+    lower: Array, upper: Array, fixed: dict[str, float] | None = None, shapes: bool = False,
 ) -> QuadProfile:
-    """Per-test quadratic forms of regressors with the NVEP linear columns projected out."""
-    return quad_forms_many(ctx, [regress], keys, lower, upper, [fixed or {}])[0]
+    """Per-test quadratic forms of regressors with the NVEP linear columns projected out.
+
+    ``shapes``: the NVEP's shape parameters (vy, eps_y, eps_c) projected out too, by their
+    local derivative columns: the form is then the joint linearisation (a Gauss-Newton step
+    in the effect and the per-test NVEP together).
+    """
+    return quad_forms_many(ctx, [regress], keys, lower, upper, [fixed or {}], shapes)[0]
 
 
 def quad_forms_many(
     ctx: Context, regressors: Sequence[Regressor], keys: tuple[str, ...],
-    lower: Array, upper: Array, fixed: Sequence[dict[str, float]],
+    lower: Array, upper: Array, fixed: Sequence[dict[str, float]], shapes: bool = False,
 ) -> list[QuadProfile]:
     """:func:`_quad_forms` for several regressors of the same keys (one projection per test)."""
     k, m = len(keys), len(regressors)
     rows = map_cases(_quad_row, ctx.cases,
-                     [(q, ctx.effects, float(nf), tuple(regressors), k)
+                     [(q, ctx.effects, float(nf), tuple(regressors), k, shapes)
                       for q, nf in zip(ctx.q, ctx.null_full, strict=True)])
     c0 = np.array([r[0] for r in rows])
     g = np.stack([r[1] for r in rows], axis=1)  # (m, n, k)
@@ -89,7 +94,7 @@ def quad_forms_many(
 
 def _quad_row(
     case: Case, q: Array, effects: M.Effects, null_full: float,
-    regressors: Sequence[Regressor], k: int,
+    regressors: Sequence[Regressor], k: int, shapes: bool = False,
 ) -> tuple[float, Array, Array]:
     """One test's null cost and, per regressor, Z'r and Z'Z with the NVEP columns projected out."""
     m = len(regressors)
@@ -106,6 +111,8 @@ def _quad_row(
     other &= ~rows
     y = M.target(vw, q)[rows]
     A = M.nvep_columns(q, vw.x[rows], vw.v[rows])
+    if shapes:
+        A = np.column_stack([A, M.nvep_shape_columns(q, vw.x[rows], vw.v[rows])])
     Q, _ = np.linalg.qr(A)
     yp = y - Q @ (Q.T @ y)
     c0 = float(yp @ yp) + float(r_all[other] @ r_all[other])

@@ -16,6 +16,7 @@ remove a material share (10 %) of the energy of what repeats.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from functools import partial
 from typing import Any
 
@@ -24,7 +25,7 @@ import numpy as np
 from rig.analysis import reversal
 from rig.diagnose import model as M
 from rig.diagnose.candidates.base import Candidate, Param
-from rig.diagnose.candidates.fitting import linear_profile, on_view, quad_forms
+from rig.diagnose.candidates.fitting import linear_profile, on_view, quad_forms, refit_q
 from rig.diagnose.cases import Case
 from rig.diagnose.profile import Array, Context, Profile, QuadProfile
 
@@ -33,6 +34,7 @@ NAME = "reversal_travel"
 TRAVELS_M = np.linspace(0.0, 1.0e-3, 41)
 BOOT = 50
 MATERIAL_SHARE = 0.10  # of the repeatable residual's energy
+JOINT_STEPS = 2  # Gauss-Newton steps in the profile and the per-test NVEP together
 
 
 def reversal_view_columns(case: Case, vw: M.View, q: Array, idx: Array,
@@ -89,8 +91,24 @@ class ReversalTravel(Candidate):
             self.i_max = max(currents) if len(currents) >= 2 else 0.0
         lo = np.array([q.lower for q in self.params])
         hi = np.array([q.upper for q in self.params])
-        qp = quad_forms(ctx, partial(reversal_view_columns, keys=self.keys), self.keys, lo, hi)
-        return linear_profile(ctx, [qp], ["travel profile"])
+        cols = partial(reversal_view_columns, keys=self.keys)
+        # the per-test NVEP's yield transition trades off with the profile near the reversal:
+        # held at the current shapes, the estimate and the refit creep towards the joint
+        # optimum over many rounds. Gauss-Newton steps in both (the shapes' derivatives
+        # projected out too) reach it; the profile returned is the usual one (shapes held) at
+        # the NVEP refitted there, whose estimate is that optimum (a fixed point), so the
+        # evidence is conditional on the per-test NVEP as for every linear candidate.
+        for _ in range(JOINT_STEPS):
+            qj = quad_forms(ctx, cols, self.keys, lo, hi, shapes=True)
+            ones = np.ones(len(ctx.cases))
+            beta = qj.solve(ctx.null_full, ones, ctx.neff)
+            eff = ctx.with_effect(self.name, dict(zip(self.keys, beta, strict=True)))
+            q_new = refit_q(ctx, eff)
+            ctx = replace(ctx, q=q_new)
+        qp = quad_forms(ctx, cols, self.keys, lo, hi)
+        prof = linear_profile(ctx, [qp], ["travel profile"])
+        prof.q_start = list(ctx.q)
+        return prof
 
     def size(self, p: Mapping[str, float]) -> float:
         """RMS force of the profile over the first mm at the highest current [N]."""
