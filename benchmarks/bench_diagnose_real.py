@@ -119,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{_pc(r['repeatable_after']):>5s} / {_pc(r['non_repeatable_after']):<5s}"
               f"{_pc(tgt) if tgt else 'lower':>7s} {r['time_s']:7.1f}")
     for n, r in results.items():
-        for dsc in r["descriptions"]:
+        for name, dsc in zip(r["named"], r["descriptions"], strict=True):
             if dsc:
-                print(f"{n}: unexplained: {dsc}")
+                print(f"{n}: {name}: {dsc}")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=float))
     print("targets: " + ("all met" if not missed else "missed on " + ", ".join(missed)))
