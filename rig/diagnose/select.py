@@ -402,6 +402,10 @@ def forward_select(
             cand = cls()
             if cand.name in state.effects:
                 continue
+            if any(cand.name in t.candidate.generalizes for t in steps):
+                # an accepted effect contains this one's model (friction inside friction along
+                # the stroke): its parameters take this one up, the polish re-fits them
+                continue
             if cand.name in hopeless:
                 # a grid candidate none of whose points lowered the cost in an earlier round
                 # is not profiled again (linear candidates are cheap and always are)
