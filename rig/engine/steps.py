@@ -142,11 +142,22 @@ def record(engine: Engine, step: Record) -> None:
         engine._phase = "idle"
 
 
+def _motion_cause(engine: Engine) -> None:
+    """Before a motion trip: ask the drive whether it has faulted (raises its DeviceFault).
+
+    The drive's status is otherwise read with the heartbeat, on the wall clock, while the data
+    may run faster than real time (a simulated rig at full speed, a loaded machine): a drive
+    that stopped on a fault is the cause of the missing motion, and is reported as such.
+    """
+    engine.actuator.check()
+
+
 def check_motion_alive(engine: Engine) -> None:
     """A motion trip when no whole cycle has come for too long."""
     limit = engine.options.record_timeout_cycles / engine._freq + 0.5
     gap = engine._stream.t_daq - engine._t_last_cycle
     if gap > limit:
+        _motion_cause(engine)
         raise InterlockTrip(f"motion: no whole {engine._freq:g} Hz cycle of at least half "
                             f"the amplitude for {gap:.2f} s", {"limit": "motion"})
 
@@ -163,6 +174,7 @@ def stop_motion(engine: Engine, step: StopMotion) -> None:
         if engine._stream.t_daq - t_stop >= period and engine._stream.still(period, engine._amp):
             return
         if engine._stream.t_daq > deadline:
+            _motion_cause(engine)
             raise InterlockTrip(f"motion: the rod has not come to rest "
                                 f"{engine._stream.t_daq - t_stop:.2f} s after the stop "
                                 "command", {"limit": "motion"})

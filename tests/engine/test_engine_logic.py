@@ -299,6 +299,24 @@ def test_a_rod_that_stops_moving_is_a_motion_trip() -> None:
     assert b.safe
 
 
+def test_a_drive_that_faulted_is_the_cause_of_the_missing_motion() -> None:
+    # the drive stops on a fault at the 2nd cycle; its status is read with the heartbeat, which
+    # here (a data stream running ahead of the wall clock, as on a loaded machine: the cold CI
+    # saw it) is not due before the motion limit: the trip must still name the drive's fault
+    b = Bench()
+    b.act.period_s = 1e9
+    fault = DeviceFault("actuator", "overload", 2)
+
+    def stop_on_fault() -> None:
+        b.bench.moving = False
+        b.act.fail("check", fault, at_call=b.act.count("check") + 1)
+
+    s = b.run(campaign(**ONE_TEST), extra=(OnCycle(2, stop_on_fault),))
+    (trip,) = s.trips
+    assert trip.kind == EventKind.FAULT, (trip.kind, trip.message)
+    assert trip.data == {"device": "actuator", "code": 2} and b.safe
+
+
 def test_a_rod_that_does_not_come_to_rest_is_a_motion_trip() -> None:
     b = Bench()
     b.act.ignore_stop = True
