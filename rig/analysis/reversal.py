@@ -27,7 +27,7 @@ import numpy as np
 
 Array = np.ndarray
 
-__all__ = ["KNOTS_M", "ReversalTracker", "direction", "hats", "keys", "profile_at",
+__all__ = ["KNOTS_M", "ReversalTracker", "direction", "hats", "keys", "knot_forces", "profile_at",
            "reversal_columns", "reversal_force", "travel_since_reversal"]
 
 #: the diagnosis' knots [m]: the profile's force is fitted at each but the last (its end)
@@ -82,12 +82,21 @@ def reversal_columns(names: Sequence[str], s: Array, d: Array, current_a: float,
     return Z
 
 
+def knot_forces(coef: Mapping[str, float]) -> tuple[list[float], list[float]]:
+    """The diagnosis' coefficients as the profile's points at :data:`KNOTS_M`.
+
+    The forces at no current [N] and per ampere [N/A], 0 at the end, as :func:`profile_at`
+    takes them.
+    """
+    names = keys(False)
+    return ([float(coef.get(k, 0.0)) for k in names] + [0.0],
+            [float(coef.get(k + CURRENT_SUFFIX, 0.0)) for k in names] + [0.0])
+
+
 def reversal_force(coef: Mapping[str, float], s: Array, d: Array, current_a: float) -> Array:
     """The force [N] of the diagnosis' coefficients ``coef`` (keys of :func:`keys`)."""
-    names = [k for k in keys(True) if k in coef]
-    if not names:
-        return np.zeros_like(s)
-    return reversal_columns(names, s, d, current_a) @ np.array([float(coef[k]) for k in names])
+    f, g = knot_forces(coef)
+    return d * profile_at(KNOTS_M, f, g, s, current_a)
 
 
 def profile_at(knots: Sequence[float], force_n: Sequence[float], per_a_n: Sequence[float],

@@ -256,6 +256,10 @@ class Unexplained(Candidate):
         """Share of the repeatable residual the accepted term removes (``state``: select.State)."""
         return repeatable_share(state0, state1, ev, MATERIAL_SHARE)
 
+    def describe(self, p: Mapping[str, float], cases: Sequence[Case]) -> str | None:
+        """See :func:`describe`."""
+        return describe(p, cases)
+
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """The coefficient of each chosen term in newtons."""
         out: dict[str, Any] = {"terms_N": {k: float(p[k]) for k in (self.terms or ()) if k in p},

@@ -22,7 +22,6 @@ from rig.diagnose.candidates import (
     BetweenInput,
     BetweenResult,
     Candidate,
-    reversal,
 )
 from rig.diagnose.cases import Case
 from rig.diagnose.floor import noise_floor
@@ -245,11 +244,9 @@ def diagnose(
         # parameters as in the final model (a later effect may re-adjust an earlier one)
         ej["parameters_when_added"] = tr.candidate.report(st.effects[tr.name], st.cases)
         ej["parameters"] = tr.candidate.report(end.effects[tr.name], end.cases)
-        if tr.name == openworld.NAME:
-            ej["description"] = openworld.describe(end.effects[tr.name], end.cases)
-        elif tr.name == reversal.NAME:
-            ej["description"] = reversal.describe(end.effects[tr.name],
-                                                  ej["parameters"]["at_current_A"])
+        dsc = tr.candidate.describe(end.effects[tr.name], end.cases)
+        if dsc:
+            ej["description"] = dsc
         effects_json.append(ej)
     tau_final = (lag_ms or 0.0) * 1e-3
     if lag_entry and "name" in lag_entry:

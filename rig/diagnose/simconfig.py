@@ -298,12 +298,10 @@ def _stroke_tables(effects: Mapping[str, Mapping[str, float]]) -> dict[str, dict
                                       "curvature_N_mm2": f.get("F2", 0.0) * 1e-6,
                                       "smoothing_mm_s": f.get("vs", 1e-3) * 1e3}
     if "reversal_travel" in effects:
-        r = effects["reversal_travel"]
-        names = [k[: -len(" mm")] for k in reversal.keys(False)]
+        at_0a, per_a = reversal.knot_forces(effects["reversal_travel"])
         t["plant.reversal_travel"] = {
             "enabled": True, "travel_mm": [k * 1e3 for k in reversal.KNOTS_M],
-            "force_N": [float(r.get(f"{n} mm", 0.0)) for n in names] + [0.0],
-            "force_per_A_N": [float(r.get(f"{n} mm I", 0.0)) for n in names] + [0.0]}
+            "force_N": at_0a, "force_per_A_N": per_a}
     return t
 
 

@@ -36,7 +36,8 @@ class Candidate:
     blocked_masks_term = True
     #: the candidates whose model this one contains (a special case of it): once one of them
     #: is in the model, what this one still gains tests its own extra part, so the two are
-    #: not reported as not separable
+    #: not reported as not separable; once this one is in, they are not tried (its own
+    #: parameters take them up)
     generalizes: tuple[str, ...] = ()
 
     def blocked(self, ctx: Context) -> str | None:
@@ -57,6 +58,10 @@ class Candidate:
         Effect-specific (adds to ``ev``); the default: no test of its own.
         """
         return []
+
+    def describe(self, p: Mapping[str, float], cases: Sequence[Case]) -> str | None:
+        """A sentence for the report when the parameters alone do not read (None: none)."""
+        return None
 
     def interval(self, key: str, lo: float, hi: float) -> tuple[str, list[float]]:
         """A bootstrap interval of model parameter ``key`` in reported units."""

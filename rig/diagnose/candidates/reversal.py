@@ -155,6 +155,10 @@ class ReversalTravel(Candidate):
 
         return repeatable_share(state0, state1, ev, MATERIAL_SHARE, power=2)
 
+    def describe(self, p: Mapping[str, float], cases: Sequence[Case]) -> str | None:
+        """See :func:`describe` (at the campaign's highest current)."""
+        return describe(p, self.i_max)
+
     def report(self, p: Mapping[str, float], cases: Sequence[Case]) -> dict[str, Any]:
         """Coefficients, and the force against the travel at no current and the highest."""
         out: dict[str, Any] = {"coefficients_N": {k: float(p.get(k, 0.0)) for k in self.keys}}
