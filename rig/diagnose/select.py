@@ -430,6 +430,21 @@ def forward_select(
                 rejected[t.name] = t
         if not ok:
             break
+        for t in [t for t in ok if confounded(t, state)]:
+            # accepted on its own evidence, but beside an effect whose model leaves its
+            # leftovers where this one acts: reported as not separable, not named, not retried
+            ok.remove(t)
+            hopeless.add(t.name)
+            others = confounded(t, state)
+            ambiguities.append({
+                "effect": t.name, "what": f"not separable from {others}",
+                "reason": (f"beside {others} it passes every piece of evidence (dBIC "
+                           f"{t.evidence['delta_bic']:.0f}), but it acts where the {others} "
+                           f"model is approximate: whether {t.name} acts too or takes up what "
+                           f"that model leaves cannot be told from these tests")})
+            say(f"  {t.name} not named: not separable from {others}")
+        if not ok:
+            break
         best = min(ok, key=lambda t: t.evidence["delta_bic"])
         rejected.pop(best.name, None)
         assert best.state is not None
@@ -461,6 +476,11 @@ def forward_select(
     ambiguities.extend(trades_off(rejected, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+def confounded(tr: Trial, state: State) -> str:
+    """The accepted effects (comma-separated, '' if none) that confound ``tr``'s candidate."""
+    return ", ".join(n for n in tr.candidate.confounded_by if n in state.effects)
 
 
 #: a candidate not named whose in-sample gain was at least this share of the chosen effect's,

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from dg_scenarios import MAGNITUDES, TOLERANCE, Scenario, record, single, truth
+from dg_scenarios import ALL_MAGNITUDES, MAGNITUDES, TOLERANCE, Scenario, record, single, truth
 
 from rig.diagnose.cases import load_cases
 from rig.diagnose.run import diagnose
@@ -122,6 +122,25 @@ def test_a_series_spring_and_a_force_delay_separate_or_are_reported_alike(
         # a low-pass of time constant tau is the delay's phase lag at these frequencies
         value = found[name].get(key, found[name].get("time_constant_ms"))
         assert lo <= value / truth(sc)[name][key] <= hi, (name, found[name])
+
+
+@pytest.mark.parametrize("hidden", [("compliance",), ("compliance", "reversal_travel")])
+def test_a_force_after_the_reversals_beside_a_series_spring_is_reported_not_separable(
+    tmp_path: Path, hidden: tuple[str, ...]
+) -> None:
+    # the series spring's model is approximate over the first tenths of a mm after each
+    # reversal (its stiffness comes out 1.35-1.81x at 1 kHz) and a force of the travel since
+    # the reversal takes up what it leaves: on seed 505 of the confusion table a false
+    # reversal_travel was named beside the compliance alone. Beside the spring the profile is
+    # reported as not separable, whether it is hidden too or not
+    sc = Scenario({n: dict(ALL_MAGNITUDES[n]["realistic"]) for n in hidden}, 505)
+    rep = run(sc, tmp_path)
+    names = [e["name"] for e in rep["effects"]]
+    alike = {n["effect"]: n.get("what", "") for n in rep["not_identifiable"]}
+    assert names == ["compliance"], (names, alike)
+    assert alike.get("reversal_travel") == "not separable from compliance", alike
+    key, lo, hi = TOLERANCE["compliance"]
+    assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["compliance"][key] <= hi
 
 
 def test_taken_up_reports_a_candidate_an_accepted_effect_explains() -> None:

@@ -39,6 +39,11 @@ class Candidate:
     #: not reported as not separable; once this one is in, they are not tried (its own
     #: parameters take them up)
     generalizes: tuple[str, ...] = ()
+    #: effects whose models, approximate where this one acts, leave a residual this one's
+    #: model takes up (the series spring's at the reversals, for a force of the travel since
+    #: them): accepted beside one of them, this one is reported as not separable from it
+    #: instead of named
+    confounded_by: tuple[str, ...] = ()
 
     def blocked(self, ctx: Context) -> str | None:
         """Why the data cannot reveal this effect (None: they can)."""

@@ -67,6 +67,11 @@ class ReversalTravel(Candidate):
 
     #: blocked when the residual does not repeat, which blocks the open-world term too
     blocked_masks_term = False
+    #: a series spring and a freeplay act over the same first tenths of a mm after each
+    #: reversal, and their models are approximate there (at 1 kHz the series spring's stiffness
+    #: comes out 1.35-1.81x; docs/diagnose.md): beside them the profile would take up their
+    #: models' leftovers (seed 505 of the confusion table)
+    confounded_by = ("compliance", "backlash")
 
     def blocked(self, ctx: Context) -> str | None:
         """The open-world term's gate: the current model's residual must repeat.
