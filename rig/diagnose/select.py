@@ -394,6 +394,7 @@ def forward_select(
     blocked: dict[str, str] = {}
     ambiguities: list[dict[str, Any]] = []
     hopeless: set[str] = set()
+    traded: dict[str, tuple[Trial, tuple[str, ...]]] = {}
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
     for _ in range(max_effects):
         ctx = context(state, say)
@@ -428,6 +429,9 @@ def forward_select(
         for t in trials:
             if not t.accepted:
                 rejected[t.name] = t
+                if state.effects and t.name not in traded and _bootstrap_only(t):
+                    # the first round it traded off: with the effects then in the model
+                    traded[t.name] = (t, tuple(state.effects))
         if not ok:
             break
         for t in [t for t in ok if confounded(t, state)]:
@@ -446,6 +450,23 @@ def forward_select(
         if not ok:
             break
         best = min(ok, key=lambda t: t.evidence["delta_bic"])
+        big = [t for t in trials if not t.accepted and _bootstrap_only(t)
+               and t.evidence["delta_bic"] < DOMINANT * best.evidence["delta_bic"]]
+        if big:
+            # a structure several times larger than the best accepted effect's, which a named
+            # effect explains in sample but not stably, is still in the residual: a smaller
+            # effect added now would take up part of it (a delay beside an unresolved freeplay)
+            u = min(big, key=lambda t: t.evidence["delta_bic"])
+            du, db = u.evidence["delta_bic"], best.evidence["delta_bic"]
+            ambiguities.append({
+                "effect": best.name, "what": f"not separable from {u.name}",
+                "reason": (f"it passes every piece of evidence (dBIC {db:.0f}), but {u.name} "
+                           f"gains {du / db:.1f} times as much (dBIC {du:.0f}) and fails only "
+                           f"the bootstrap: while that structure is left in the model's "
+                           f"residual, {best.name} could be taking up part of it")})
+            say(f"  {best.name} not named: {u.name} gains {du / db:.1f} times as much and "
+                "is unstable")
+            break
         rejected.pop(best.name, None)
         assert best.state is not None
         best.evidence["where"] = where(state, best.state)
@@ -473,7 +494,7 @@ def forward_select(
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     nested |= {(g, c) for c, g in nested}  # either way round
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
-    ambiguities.extend(trades_off(rejected, [t.name for t in steps], nested,
+    ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
@@ -490,34 +511,48 @@ ALIKE_SHARE = 0.5
 TAKEN_UP = 0.7
 
 
+#: a round's best accepted effect is not named when a candidate that failed the bootstrap
+#: alone gains this many times as much (dBIC): the unresolved structure dominates the residual
+DOMINANT = 3.0
+
+
 #: a candidate still gaining at least this much (dBIC) beside the accepted effects but rejected
 #: by the bootstrap alone is reported as trading off with them
 TRADE_DBIC = -100.0
 
 
-def trades_off(rejected: Mapping[str, Trial], chosen: Sequence[str],
+def _bootstrap_only(tr: Trial) -> bool:
+    """Whether a rejected trial gained at least ``TRADE_DBIC`` and failed the bootstrap alone."""
+    d = float(tr.evidence.get("delta_bic", 0.0))
+    return d <= TRADE_DBIC and bool(tr.reasons) and all(r.startswith("bootstrap")
+                                                        for r in tr.reasons)
+
+
+def trades_off(traded: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],
                nested: Collection[tuple[str, str]], already: Collection[str]
                ) -> list[dict[str, Any]]:
     """Candidates a bootstrap rejected alone beside accepted effects: not separable from them.
 
-    With the accepted effects in the model such a candidate still pays for itself in sample
-    and passes the held-out, validation and physical checks, but its estimate does not hold
-    under resampling the tests: it trades off with what is already there (a series spring and
-    a force delay both tilt the loops).
+    ``traded`` holds, per candidate, the first round's trial that failed the bootstrap alone
+    with at least one effect in the model, and those effects. With them in the model such a
+    candidate still pays for itself in sample and passes the held-out, validation and
+    physical checks, but its estimate does not hold under resampling the tests: it trades off
+    with what is already there (a series spring and a force delay both tilt the loops; a
+    freeplay and a moving mass both act at the reversals). A later round may add more
+    effects and other reasons: the first round is the one that tells.
     """
     out: list[dict[str, Any]] = []
-    others = ", ".join(chosen)
-    for name, tr in rejected.items():
+    for name, (tr, beside) in traded.items():
         # beside the effect it contains, what it gains tests its own extra part
-        if not chosen or name in already or any((name, c) in nested for c in chosen):
+        if name in chosen or name in already or any((name, c) in nested for c in beside):
             continue
-        d = float(tr.evidence.get("delta_bic", 0.0))
-        if d <= TRADE_DBIC and tr.reasons and all(r.startswith("bootstrap") for r in tr.reasons):
-            out.append({
-                "effect": name, "what": f"not separable from {others}",
-                "reason": (f"beside {others} it still gains dBIC {d:.0f} and passes every "
-                           "other piece of evidence, but its estimate does not hold when the "
-                           f"tests are resampled: it trades off with {others} on these tests")})
+        others = ", ".join(beside)
+        d = float(tr.evidence["delta_bic"])
+        out.append({
+            "effect": name, "what": f"not separable from {others}",
+            "reason": (f"beside {others} it still gains dBIC {d:.0f} and passes every "
+                       "other piece of evidence, but its estimate does not hold when the "
+                       f"tests are resampled: it trades off with {others} on these tests")})
     return out
 
 
