@@ -452,10 +452,13 @@ def forward_select(
         best = min(ok, key=lambda t: t.evidence["delta_bic"])
         big = [t for t in trials if not t.accepted and _bootstrap_only(t)
                and t.evidence["delta_bic"] < DOMINANT * best.evidence["delta_bic"]]
-        if big:
-            # a structure several times larger than the best accepted effect's, which a named
-            # effect explains in sample but not stably, is still in the residual: a smaller
-            # effect added now would take up part of it (a delay beside an unresolved freeplay)
+        if big and state.effects:
+            # beside the effects named so far, a structure several times larger than the best
+            # accepted effect's, which a named effect explains in sample but not stably, is
+            # still in the residual: a smaller effect added now would take up part of it (a
+            # delay beside an unresolved freeplay). In the first round the best stable
+            # explanation is named; the unstable one, if it stays so beside it, is reported
+            # as not separable from it (trades_off)
             u = min(big, key=lambda t: t.evidence["delta_bic"])
             du, db = u.evidence["delta_bic"], best.evidence["delta_bic"]
             ambiguities.append({
@@ -511,8 +514,9 @@ ALIKE_SHARE = 0.5
 TAKEN_UP = 0.7
 
 
-#: a round's best accepted effect is not named when a candidate that failed the bootstrap
-#: alone gains this many times as much (dBIC): the unresolved structure dominates the residual
+#: after the first round, the best accepted effect is not named (and selection stops) when a
+#: candidate that failed the bootstrap alone gains this many times as much (dBIC): the
+#: unresolved structure dominates the residual
 DOMINANT = 3.0
 
 

@@ -143,6 +143,26 @@ def test_a_force_after_the_reversals_beside_a_series_spring_is_reported_not_sepa
     assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["compliance"][key] <= hi
 
 
+def test_a_freeplay_unstable_beside_a_mass_is_reported_and_takes_no_false_delay(
+    tmp_path: Path,
+) -> None:
+    # pairs benchmark seed 612, backlash + inertia: the freeplay gains the most (dBIC -1005,
+    # then -1344 beside the mass) and fails only the bootstrap; the diagnosis used to name the
+    # mass and then a false 0.96 ms delay (dBIC -145) that took up part of the freeplay's
+    # structure, and said nothing of the freeplay. Now the mass is named, the freeplay is
+    # reported as not separable from it, and the delay as not separable from the freeplay
+    sc = Scenario({"backlash": dict(MAGNITUDES["backlash"]["realistic"]),
+                   "inertia": dict(MAGNITUDES["inertia"]["realistic"])}, 612)
+    rep = run(sc, tmp_path)
+    names = [e["name"] for e in rep["effects"]]
+    alike = {n["effect"]: n.get("what", "") for n in rep["not_identifiable"]}
+    assert names == ["inertia"], (names, alike)
+    assert alike.get("backlash") == "not separable from inertia", alike
+    assert alike.get("sensor_delay") == "not separable from backlash", alike
+    key, lo, hi = TOLERANCE["inertia"]
+    assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["inertia"][key] <= hi
+
+
 def test_taken_up_reports_a_candidate_an_accepted_effect_explains() -> None:
     from rig.diagnose.select import taken_up
 
