@@ -221,9 +221,18 @@ class PoolExecutor(Executor[T, R]):
             self._pool.shutdown(wait=True, cancel_futures=True)
         self._pool = self._new_pool()
 
-    def close(self) -> None:
-        """Shut the pool down (waits for its processes to exit)."""
+    def close(self, abort: bool = False) -> None:
+        """Shut the pool down (waits for its processes to exit).
+
+        ``abort``: the caller stops on an error, and nothing the workers do is wanted: they
+        are terminated first rather than left to finish (a worker still importing at start
+        would hold the error's exit for seconds).
+        """
         if self._pool is not None:
+            if abort:
+                # ProcessPoolExecutor has no public way to stop its workers before 3.14
+                for proc in list(getattr(self._pool, "_processes", {}).values()):
+                    proc.terminate()
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 

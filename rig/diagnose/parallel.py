@@ -107,8 +107,8 @@ class _CasePool:
                 out[pos] = r
         return out
 
-    def close(self) -> None:
-        self.ex.close()
+    def close(self, abort: bool = False) -> None:
+        self.ex.close(abort)
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
@@ -146,8 +146,10 @@ def case_pool(workers: int) -> Iterator[Tests]:
         yield Tests(None)
         return
     _pool = _CasePool(workers)
+    failed = True
     try:
         yield Tests(_pool)
+        failed = False
     finally:
         pool, _pool = _pool, None
-        pool.close()
+        pool.close(abort=failed)  # on an error the workers' work is not wanted: stop them

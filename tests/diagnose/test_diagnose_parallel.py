@@ -49,3 +49,21 @@ def test_two_workers_give_the_serial_report(tmp_path: Path) -> None:
 def test_workers_must_be_positive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["diagnose", str(tmp_path), "--workers", "0", "--quiet"]) == 2
     assert "--workers: expected a positive number of workers, got 0" in capsys.readouterr().err
+
+
+def test_an_error_after_the_pool_started_stops_its_workers() -> None:
+    # a user mistake found while the tests are read (the workers are still importing the
+    # diagnosis) ends the command at once: the workers are terminated, not waited for
+    import signal
+
+    from rig.diagnose import parallel
+
+    with pytest.raises(ValueError, match="a mistake"):
+        with parallel.case_pool(2):
+            pool = parallel._pool
+            assert pool is not None
+            procs = list(pool.ex._pool._processes.values())  # type: ignore[union-attr]
+            assert len(procs) == 2
+            raise ValueError("a mistake")
+    assert parallel._pool is None
+    assert [p.exitcode for p in procs] == [-signal.SIGTERM] * 2
