@@ -325,6 +325,8 @@ def assess(
     n = len(state.cases)
     prim = _primary_values(cand, params)
     draws: dict[str, list[float]] = {k: [] for k in prim}
+    derived = cand.derived(params)
+    dvals: dict[str, list[float]] = {k: [] for k in derived}
     bad = 0
     opts: dict[str, int] = {}
     for _ in range(BOOT):
@@ -336,6 +338,8 @@ def assess(
             bad += 1
         for k in draws:
             draws[k].append(prof.value(pb, k, w) if k in pp else 0.0)
+        for k, val in cand.derived(pp).items():
+            dvals[k].append(val)
     boot: dict[str, Any] = {"resamples": BOOT, "at_null_or_bound": bad / BOOT,
                             "options": opts, "interval_90": {}}
     stable = bad / BOOT <= BAD_FRACTION
@@ -344,6 +348,11 @@ def assess(
         name, iv = cand.interval(k, float(lo), float(hi))
         boot["interval_90"][name] = iv
         if not (hi - lo) <= abs(prim[k]):
+            stable = False
+    for k, vals in dvals.items():  # held to as a primary parameter is, in reported units
+        lo, hi = np.percentile(vals, [5, 95])
+        boot["interval_90"][k] = [float(lo), float(hi)]
+        if not (hi - lo) <= abs(derived[k]):
             stable = False
     boot["stable"] = stable
     ev["bootstrap"] = boot

@@ -64,6 +64,15 @@ class Candidate:
         """
         return []
 
+    def derived(self, p: Mapping[str, float]) -> dict[str, float]:
+        """Quantities of the parameters the bootstrap holds to, as a primary parameter.
+
+        Reported name -> value (reported units); each one's 90 % interval over the resamples
+        must be narrower than its estimate. For a candidate whose single coefficients trade
+        off (none primary), what they do together. Default: none.
+        """
+        return {}
+
     def describe(self, p: Mapping[str, float], cases: Sequence[Case]) -> str | None:
         """A sentence for the report when the parameters alone do not read (None: none)."""
         return None

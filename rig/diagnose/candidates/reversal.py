@@ -27,12 +27,11 @@ from rig.diagnose import model as M
 from rig.diagnose.candidates.base import Candidate, Param
 from rig.diagnose.candidates.fitting import linear_profile, on_view, quad_forms, refit_q
 from rig.diagnose.cases import Case
-from rig.diagnose.profile import Array, Context, Profile, QuadProfile
+from rig.diagnose.profile import Array, Context, Profile
 
 NAME = "reversal_travel"
 #: travels at which the profile's force is reported and its size measured [m]
 TRAVELS_M = np.linspace(0.0, 1.0e-3, 41)
-BOOT = 50
 MATERIAL_SHARE = 0.10  # of the repeatable residual's energy
 JOINT_STEPS = 2  # Gauss-Newton steps in the profile and the per-test NVEP together
 
@@ -129,26 +128,9 @@ class ReversalTravel(Candidate):
             return "no force over the travel after the reversal (at the null)"
         return None
 
-    def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
-        """The profile's size must hold over bootstrap resamples of the tests."""
-        pt = prof.estimate()
-        opt = prof.options[pt[0]]
-        if not isinstance(opt, QuadProfile):
-            return []
-        est = self.size(prof.params(pt))
-        rng = np.random.default_rng(1234)
-        n = len(cases)
-        sizes = []
-        for _ in range(BOOT):
-            w = rng.multinomial(n, np.full(n, 1.0 / n)).astype(float)
-            sizes.append(self.size(prof.params(prof.estimate(w))))
-        lo, hi = (float(v) for v in np.percentile(sizes, [5, 95]))
-        ev["profile_size"] = {"rms_force_N": est, "current_A": self.i_max,
-                              "interval_90_N": [lo, hi]}
-        if not hi - lo <= est:
-            return [f"bootstrap: the profile's size ({est:.1f} N RMS over the first mm) has a "
-                    f"90 % interval {lo:.1f}-{hi:.1f} N, wider than itself"]
-        return []
+    def derived(self, p: Mapping[str, float]) -> dict[str, float]:
+        """The profile's size (RMS force over the first mm at the highest current) [N]."""
+        return {"rms_force_N": self.size(p)}
 
     def materiality(self, state0: Any, state1: Any, ev: dict[str, Any]) -> list[str]:
         """Share of the repeatable residual's energy it removes.
