@@ -556,8 +556,10 @@ def trades_off(traded: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequen
     """
     out: list[dict[str, Any]] = []
     for name, (tr, beside) in traded.items():
-        # beside the effect it contains, what it gains tests its own extra part
-        if name in chosen or name in already or any((name, c) in nested for c in beside):
+        # beside the effect it contains (then or later: its gain was that effect's), what it
+        # gains tests its own extra part
+        if name in chosen or name in already or any((name, c) in nested
+                                                     for c in (*beside, *chosen)):
             continue
         others = ", ".join(beside)
         d = float(tr.evidence["delta_bic"])
