@@ -1,18 +1,18 @@
-"""The damper rod behind a compliant or loose fixture: where the rod is when the LVDT reads x_a.
+"""The damper rod behind a loose fixture (backlash): where the rod is when the LVDT reads x_a.
 
-With a series spring or a gap between the actuator and the rod, the rod's motion is not the
-actuator's: it follows from the force balance on the (massless) rod,
+With a gap between the actuator and the rod, the rod's motion is not the actuator's: it follows
+from the force balance on the (massless) rod,
 
-    compliance:  F_rod(x_d, v_d) = (x_a - x_d) / c          (c = 1 / k_s)
-    backlash:    x_d = x_a - s b / 2 in contact on side s;  F_rod(x_d, v_d) = 0 in the gap
+    x_d = x_a - s b / 2 in contact on side s;  F_rod(x_d, v_d) = 0 in the gap
 
 with ``F_rod`` the damper force the current model assigns to the rod (NVEP at coordinates q, plus
 a gas spring and seal friction when those effects are in the model). The gap opens when the rod
 force reaches zero on the loaded side and closes on the other side once the actuator has
-crossed it. Both are stiff: each sample interval is split into substeps of at most
-``max_step`` and solved by backward Euler (a safeguarded Newton iteration on the rod velocity,
-whose residual is increasing in it). Two passes over the periodic steady record give the
-periodic solution.
+crossed it. The rod's motion in the gap is stiff: each sample interval is split into substeps
+of at most ``max_step`` and solved by backward Euler (a safeguarded Newton iteration on the rod
+velocity, whose residual is increasing in it). Two passes over the periodic steady record give
+the periodic solution. (A series spring is modelled in :func:`rig.diagnose.model.view` from the
+measured force: the rod lags the actuator by the spring's deflection under it.)
 """
 
 from __future__ import annotations
@@ -57,18 +57,12 @@ def rod_force(q: Array, ext: Array, x: float, v: float) -> tuple[float, float, f
 
 
 @njit(cache=True)
-def _solve(q: Array, ext: Array, x0: float, h: float, xa: float, c: float, v0: float,
-           spring: bool) -> float:  # pragma: no cover - compiled
-    """Backward-Euler rod velocity: ``F_rod(x0 + h v, v) - [spring] (xa - x0 - h v) / c = 0``."""
+def _solve(q: Array, ext: Array, x0: float, h: float, v0: float
+           ) -> float:  # pragma: no cover - compiled
+    """Backward-Euler velocity of the free rod: ``F_rod(x0 + h v, v) = 0``."""
     def resid(v: float) -> tuple[float, float]:
-        x = x0 + h * v
-        F, dFx, dFv = rod_force(q, ext, x, v)
-        r = F
-        d = dFx * h + dFv
-        if spring:
-            r -= (xa - x) / c
-            d += h / c
-        return r, d
+        F, dFx, dFv = rod_force(q, ext, x0 + h * v, v)
+        return F, dFx * h + dFv
 
     # Newton from the guess first: the rod force need not be monotonic in v (the NVEP's preyield
     # spring switches in below the yield velocity), and the root continuing the motion is the one
@@ -128,34 +122,6 @@ def _solve(q: Array, ext: Array, x0: float, h: float, xa: float, c: float, v0: f
 
 
 @njit(cache=True)
-def compliant_rod(
-    xa: Array, dt: float, q: Array, ext: Array, c: float, max_step: float
-) -> tuple[Array, Array]:  # pragma: no cover - compiled
-    """Rod position and velocity at the samples behind a series spring of compliance c."""
-    n = xa.shape[0]
-    m = max(1, math.ceil(dt / max_step - 1e-9))
-    h = dt / m
-    xd = np.empty(n)
-    vd = np.empty(n)
-    x = xa[0]
-    v = 0.0
-    acc = 0.0
-    for p in range(2):
-        for i in range(n):
-            a0 = xa[i - 1] if i > 0 else (xa[n - 1] if p > 0 else xa[0])
-            a1 = xa[i]
-            for s in range(m):
-                xan = a0 + (a1 - a0) * (s + 1) / m
-                vn = _solve(q, ext, x, h, xan, c, v + acc * h, True)
-                acc = (vn - v) / h
-                v = vn
-                x = x + h * v
-            xd[i] = x
-            vd[i] = v
-    return xd, vd
-
-
-@njit(cache=True)
 def loose_rod(
     xa: Array, va: Array, dt: float, q: Array, ext: Array, b: float, max_step: float
 ) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
@@ -185,7 +151,7 @@ def loose_rod(
                 a1 = xa[i]
                 for k in range(m):
                     xan = a0 + (a1 - a0) * (k + 1) / m
-                    v = _solve(q, ext, x, h, xan, 1.0, v, False)
+                    v = _solve(q, ext, x, h, v)
                     x = x + h * v
                     if -s * (xan - x) >= half:
                         contact = True
