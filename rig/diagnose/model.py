@@ -256,7 +256,7 @@ def gas_force(eff: Effects, x: Array) -> Array:
 
 
 def rod_extras(eff: Effects) -> Array:
-    """The additive rod forces' parameters for :mod:`rig.diagnose.rod`: (k, k2, Fs, vs).
+    """The rod's extra parameters for :mod:`rig.diagnose.rod`: (k, k2, Fs, vs, m).
 
     A polytropic spring enters by its Taylor series to second order.
     """
@@ -266,7 +266,8 @@ def rod_extras(eff: Effects) -> Array:
         k2 = _get(eff, "accumulator", "k") * (_get(eff, "accumulator", "n", 1.4) + 1.0) \
             * kappa / 2.0
     return np.array([_get(eff, "accumulator", "k"), k2,
-                     _get(eff, "friction", "Fs"), max(_get(eff, "friction", "vs", 1e-3), 1e-7)])
+                     _get(eff, "friction", "Fs"), max(_get(eff, "friction", "vs", 1e-3), 1e-7),
+                     _get(eff, "inertia", "m")])
 
 
 def needs_rod(eff: Effects) -> bool:
@@ -316,8 +317,9 @@ def view(case: Case, eff: Effects, idx: Array | None = None, q: Array | None = N
             contact = None
     elif rod:
         qq = case.q0 if q is None else q
-        xd, vd, side = loose_rod(np.ascontiguousarray(x), np.ascontiguousarray(v), case.dt, qq,
-                                 rod_extras(eff), b, MAX_STEP_S)
+        xd, vd, side = loose_rod(np.ascontiguousarray(x), np.ascontiguousarray(v),
+                                 np.ascontiguousarray(a), case.dt, qq, rod_extras(eff), b,
+                                 MAX_STEP_S)
         contact = side != 0.0
         a = np.where(contact, a, 0.0)
         x, v = xd, vd

@@ -1,16 +1,17 @@
 """The damper rod behind a loose fixture (backlash): where the rod is when the LVDT reads x_a.
 
 With a gap between the actuator and the rod, the rod's motion is not the actuator's: it follows
-from the force balance on the (massless) rod,
+from the force balance on the rod (with its moving mass m when `inertia` is in the model),
 
-    x_d = x_a - s b / 2 in contact on side s;  F_rod(x_d, v_d) = 0 in the gap
+    x_d = x_a - s b / 2 in contact on side s;  m a_d + F_rod(x_d, v_d) = 0 in the gap
 
 with ``F_rod`` the damper force the current model assigns to the rod (NVEP at coordinates q, plus
-a gas spring and seal friction when those effects are in the model). The gap opens when the rod
-force reaches zero on the loaded side and closes on the other side once the actuator has
-crossed it. The rod's motion in the gap is stiff: each sample interval is split into substeps
-of at most ``max_step`` and solved by backward Euler (a safeguarded Newton iteration on the rod
-velocity, whose residual is increasing in it). Two passes over the periodic steady record give
+a gas spring and seal friction when those effects are in the model). The gap opens when the link
+force (the rod force and ``m a_a``, the mass moving with the actuator) reaches zero on the
+loaded side and closes on the other side once the actuator has crossed it. The rod's motion in
+the gap is stiff: each sample interval is split into substeps of at most ``max_step`` and
+solved by backward Euler (a safeguarded Newton iteration on the rod velocity, whose residual is
+increasing in it). Two passes over the periodic steady record give
 the periodic solution. (A series spring is modelled in :func:`rig.diagnose.model.view` from the
 measured force: the rod lags the actuator by the spring's deflection under it.)
 """
@@ -31,7 +32,7 @@ MAX_STEP_S = 2.5e-4
 def rod_force(q: Array, ext: Array, x: float, v: float) -> tuple[float, float, float]:
     """Rod force and its derivatives (d/dx, d/dv): NVEP at q plus gas spring and friction.
 
-    ``ext = (k, k2, Fs, vs)``.
+    ``ext = (k, k2, Fs, vs, m)``; the moving mass ``m`` is not part of the rod force.
     """
     Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
     vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
@@ -59,10 +60,15 @@ def rod_force(q: Array, ext: Array, x: float, v: float) -> tuple[float, float, f
 @njit(cache=True)
 def _solve(q: Array, ext: Array, x0: float, h: float, v0: float
            ) -> float:  # pragma: no cover - compiled
-    """Backward-Euler velocity of the free rod: ``F_rod(x0 + h v, v) = 0``."""
+    """Backward-Euler velocity of the free rod: ``m (v - v0) / h + F_rod(x0 + h v, v) = 0``.
+
+    ``v0`` is the velocity at the substep's start (the guess too); ``m = ext[4]``.
+    """
+    m = ext[4]
+
     def resid(v: float) -> tuple[float, float]:
         F, dFx, dFv = rod_force(q, ext, x0 + h * v, v)
-        return F, dFx * h + dFv
+        return F + m * (v - v0) / h, dFx * h + dFv + m / h
 
     # Newton from the guess first: the rod force need not be monotonic in v (the NVEP's preyield
     # spring switches in below the yield velocity), and the root continuing the motion is the one
@@ -123,9 +129,13 @@ def _solve(q: Array, ext: Array, x0: float, h: float, v0: float
 
 @njit(cache=True)
 def loose_rod(
-    xa: Array, va: Array, dt: float, q: Array, ext: Array, b: float, max_step: float
+    xa: Array, va: Array, aa: Array, dt: float, q: Array, ext: Array, b: float, max_step: float
 ) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
-    """Rod position, velocity and contact side (+1, -1; 0 in the gap) behind a gap b."""
+    """Rod position, velocity and contact side (+1, -1; 0 in the gap) behind a gap b.
+
+    In contact the link carries the rod force and the moving mass's ``m aa`` (``m = ext[4]``):
+    the gap opens when that sum reaches zero on the loaded side.
+    """
     n = xa.shape[0]
     m = max(1, math.ceil(dt / max_step - 1e-9))
     h = dt / m
@@ -133,7 +143,9 @@ def loose_rod(
     xd = np.empty(n)
     vd = np.empty(n)
     side = np.empty(n)
+    mass = ext[4]
     F0, _a, _b = rod_force(q, ext, xa[0], va[0])
+    F0 += mass * aa[0]
     s = 1.0 if F0 >= 0.0 else -1.0
     contact = True
     x = xa[0] - s * half
@@ -144,7 +156,7 @@ def loose_rod(
                 x = xa[i] - s * half
                 v = va[i]
                 F, _a, _b = rod_force(q, ext, x, v)
-                if s * F <= 0.0:
+                if s * (F + mass * aa[i]) <= 0.0:
                     contact = False
             else:
                 a0 = xa[i - 1] if i > 0 else (xa[n - 1] if p > 0 else xa[0])
