@@ -405,6 +405,8 @@ def forward_select(
     hopeless: set[str] = set()
     traded: dict[str, tuple[Trial, tuple[str, ...]]] = {}
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
+    nested = {(c.name, g) for c in candidates for g in c.generalizes}
+    nested |= {(g, c) for c, g in nested}  # either way round
     for _ in range(max_effects):
         ctx = context(state, say)
         trials = []
@@ -459,7 +461,10 @@ def forward_select(
         if not ok:
             break
         best = min(ok, key=lambda t: t.evidence["delta_bic"])
+        # (not a candidate containing the accepted one, or contained in it: a stable special
+        # case is the better name for what the unstable general one gains)
         big = [t for t in trials if not t.accepted and _bootstrap_only(t)
+               and (t.name, best.name) not in nested
                and t.evidence["delta_bic"] < DOMINANT * best.evidence["delta_bic"]]
         if big and state.effects:
             # beside the effects named so far, a structure several times larger than the best
@@ -503,8 +508,6 @@ def forward_select(
         state, validation = polish(steps, state, validation, say)
         states[-1] = state
         vstates[-1] = validation
-    nested = {(c.name, g) for c in candidates for g in c.generalizes}
-    nested |= {(g, c) for c, g in nested}  # either way round
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
