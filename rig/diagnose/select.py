@@ -451,12 +451,14 @@ def forward_select(
             ok.remove(t)
             hopeless.add(t.name)
             others = confounded(t, state)
-            ambiguities.append({
-                "effect": t.name, "what": f"not separable from {others}",
-                "reason": (f"beside {others} it passes every piece of evidence (dBIC "
-                           f"{t.evidence['delta_bic']:.0f}), but it acts where the {others} "
-                           f"model is approximate: whether {t.name} acts too or takes up what "
-                           f"that model leaves cannot be told from these tests")})
+            why = (f"beside {others} it passes every piece of evidence (dBIC "
+                   f"{t.evidence['delta_bic']:.0f}), but it acts where the {others} model is "
+                   f"approximate: whether {t.name} acts too or takes up what that model leaves "
+                   "cannot be told from these tests")
+            ambiguities.append({"effect": t.name, "what": f"not separable from {others}",
+                                "reason": why})
+            t.reasons.append(f"not separable from {others}: {why}")  # its evidence is listed
+            rejected[t.name] = t
             say(f"  {t.name} not named: not separable from {others}")
         if not ok:
             break
@@ -475,12 +477,14 @@ def forward_select(
             # as not separable from it (trades_off)
             u = min(big, key=lambda t: t.evidence["delta_bic"])
             du, db = u.evidence["delta_bic"], best.evidence["delta_bic"]
-            ambiguities.append({
-                "effect": best.name, "what": f"not separable from {u.name}",
-                "reason": (f"it passes every piece of evidence (dBIC {db:.0f}), but {u.name} "
-                           f"gains {du / db:.1f} times as much (dBIC {du:.0f}) and fails only "
-                           f"the bootstrap: while that structure is left in the model's "
-                           f"residual, {best.name} could be taking up part of it")})
+            why = (f"it passes every piece of evidence (dBIC {db:.0f}), but {u.name} gains "
+                   f"{du / db:.1f} times as much (dBIC {du:.0f}) and fails only the bootstrap: "
+                   f"while that structure is left in the model's residual, {best.name} could "
+                   "be taking up part of it")
+            ambiguities.append({"effect": best.name, "what": f"not separable from {u.name}",
+                                "reason": why})
+            best.reasons.append(f"not separable from {u.name}: {why}")
+            rejected[best.name] = best
             say(f"  {best.name} not named: {u.name} gains {du / db:.1f} times as much and "
                 "is unstable")
             break

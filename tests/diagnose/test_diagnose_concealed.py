@@ -139,6 +139,10 @@ def test_a_force_after_the_reversals_beside_a_series_spring_is_reported_not_sepa
     alike = {n["effect"]: n.get("what", "") for n in rep["not_identifiable"]}
     assert names == ["compliance"], (names, alike)
     assert alike.get("reversal_travel") == "not separable from compliance", alike
+    # its evidence is still listed, with why it is not named
+    rej = {r["name"]: r for r in rep["rejected"]}
+    assert rej["reversal_travel"]["reasons"][-1].startswith("not separable from compliance:")
+    assert rej["reversal_travel"]["evidence"]["delta_bic"] < -10.0
     key, lo, hi = TOLERANCE["compliance"]
     assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["compliance"][key] <= hi
 
@@ -159,6 +163,8 @@ def test_a_freeplay_unstable_beside_a_mass_is_reported_and_takes_no_false_delay(
     assert names == ["inertia"], (names, alike)
     assert alike.get("backlash") == "not separable from inertia", alike
     assert alike.get("sensor_delay") == "not separable from backlash", alike
+    rej = {r["name"]: r for r in rep["rejected"]}
+    assert rej["sensor_delay"]["reasons"][-1].startswith("not separable from backlash:")
     key, lo, hi = TOLERANCE["inertia"]
     assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["inertia"][key] <= hi
 
