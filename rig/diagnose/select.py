@@ -455,10 +455,7 @@ def forward_select(
                    f"{t.evidence['delta_bic']:.0f}), but it acts where the {others} model is "
                    f"approximate: whether {t.name} acts too or takes up what that model leaves "
                    "cannot be told from these tests")
-            ambiguities.append({"effect": t.name, "what": f"not separable from {others}",
-                                "reason": why})
-            t.reasons.append(f"not separable from {others}: {why}")  # its evidence is listed
-            rejected[t.name] = t
+            _not_named(t, others, why, ambiguities, rejected)
             say(f"  {t.name} not named: not separable from {others}")
         if not ok:
             break
@@ -481,10 +478,7 @@ def forward_select(
                    f"{du / db:.1f} times as much (dBIC {du:.0f}) and fails only the bootstrap: "
                    f"while that structure is left in the model's residual, {best.name} could "
                    "be taking up part of it")
-            ambiguities.append({"effect": best.name, "what": f"not separable from {u.name}",
-                                "reason": why})
-            best.reasons.append(f"not separable from {u.name}: {why}")
-            rejected[best.name] = best
+            _not_named(best, u.name, why, ambiguities, rejected)
             say(f"  {best.name} not named: {u.name} gains {du / db:.1f} times as much and "
                 "is unstable")
             break
@@ -516,6 +510,18 @@ def forward_select(
     ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+def _not_named(tr: Trial, others: str, why: str, ambiguities: list[dict[str, Any]],
+               rejected: dict[str, Trial]) -> None:
+    """An accepted trial not named: reported as not separable from ``others``.
+
+    Its evidence is listed under the rejected candidates, with that reason.
+    """
+    ambiguities.append({"effect": tr.name, "what": f"not separable from {others}",
+                        "reason": why})
+    tr.reasons.append(f"not separable from {others}: {why}")
+    rejected[tr.name] = tr
 
 
 def confounded(tr: Trial, state: State) -> str:
