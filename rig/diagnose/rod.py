@@ -11,9 +11,9 @@ force (the rod force and ``m a_a``, the mass moving with the actuator) reaches z
 loaded side and closes on the other side once the actuator has crossed it. The rod's motion in
 the gap is stiff: each sample interval is split into substeps of at most ``max_step`` and
 solved by backward Euler (a safeguarded Newton iteration on the rod velocity, whose residual is
-increasing in it). Two passes over the periodic steady record give
-the periodic solution. (A series spring is modelled in :func:`rig.diagnose.model.view` from the
-measured force: the rod lags the actuator by the spring's deflection under it.)
+increasing in it). Two passes over the periodic steady record give the periodic solution. (A
+series spring is modelled in :func:`rig.diagnose.model.view` from the measured force: the rod
+lags the actuator by the spring's deflection under it.)
 """
 
 from __future__ import annotations

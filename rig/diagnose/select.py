@@ -445,12 +445,13 @@ def forward_select(
                     traded[t.name] = (t, tuple(state.effects))
         if not ok:
             break
-        for t in [t for t in ok if confounded(t, state)]:
+        for t, others in [(t, confounded(t, state)) for t in ok]:
+            if not others:
+                continue
             # accepted on its own evidence, but beside an effect whose model leaves its
             # leftovers where this one acts: reported as not separable, not named, not retried
             ok.remove(t)
             hopeless.add(t.name)
-            others = confounded(t, state)
             why = (f"beside {others} it passes every piece of evidence (dBIC "
                    f"{t.evidence['delta_bic']:.0f}), but it acts where the {others} model is "
                    f"approximate: whether {t.name} acts too or takes up what that model leaves "
