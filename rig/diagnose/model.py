@@ -461,11 +461,22 @@ def fit_nvep(
         if restart and r == 0:
             starts += [np.clip(s, case.lower, case.upper) for s in _starts(x, v, y, q)]
         best_c = math.inf
-        for q_start in starts:
+        won = 0
+        for k, q_start in enumerate(starts):
             qn, cost, _nfev, _conv = kernels.nvep_lm(x, v, y, q_start, case.lower, case.upper,
                                                      True, max_iter, tol)
             if cost < best_c:
-                best_q, best_c = qn, cost
+                best_q, best_c, won = qn, cost, k
+        if won > 0:
+            # a restart won: the warm start sat in another basin, and the restarts were placed
+            # about it; place them again about the winner (a 2.5 ms delay: a high-current
+            # test's fit from the baseline's coordinates stayed 60x above its noise)
+            for q_start in _starts(x, v, y, best_q):
+                qn, cost, _nfev, _conv = kernels.nvep_lm(
+                    x, v, y, np.clip(q_start, case.lower, case.upper), case.lower, case.upper,
+                    True, max_iter, tol)
+                if cost < best_c:
+                    best_q, best_c = qn, cost
     return best_q
 
 

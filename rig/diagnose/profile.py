@@ -97,6 +97,7 @@ class GridProfile:
     shift_keys: tuple[tuple[str, str], ...] = ()
     shift_lower: Array | None = None
     shift_upper: Array | None = None
+    Q: Array | None = None  # (tests, points, NVEP coordinates) found at each point
 
     def adjusted(self, j: int, null: Array, w: Array, neff: Array,
                  delta: Array | None = None) -> tuple[Array, Array | None]:
@@ -299,10 +300,11 @@ def merge(a: GridProfile, b: GridProfile) -> GridProfile:
     if a.G is not None and b.G is not None and a.HH is not None and b.HH is not None:
         G = np.concatenate([a.G, b.G], axis=1)
         HH = np.concatenate([a.HH, b.HH], axis=1)
+    Q = np.concatenate([a.Q, b.Q], axis=1) if a.Q is not None and b.Q is not None else None
     return GridProfile(a.points + b.points, np.hstack([a.C, b.C]), G, HH,
                        a.shift_keys or b.shift_keys,
                        a.shift_lower if a.shift_lower is not None else b.shift_lower,
-                       a.shift_upper if a.shift_upper is not None else b.shift_upper)
+                       a.shift_upper if a.shift_upper is not None else b.shift_upper, Q)
 
 
 def vertex(

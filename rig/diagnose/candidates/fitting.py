@@ -236,42 +236,53 @@ def shift_forms(
 def grid_profile(
     ctx: Context, name: str, points: Sequence[dict[str, float]],
     skip: Callable[[int, dict[str, float]], bool] | None = None, restart: bool = True,
+    near: tuple[GridProfile, int] | None = None,
 ) -> GridProfile:
     """Evaluate ``points`` (in order, warm-starting along the list) on every test.
 
-    With linear effects in the model their shift's quadratic forms are kept per point (see
-    :class:`GridProfile`).
+    The first point starts from the current model's per-test NVEP, or with ``near = (gp, j)``
+    from the per-test NVEP ``gp`` found at its point j (a point added near it: the per-test fit
+    of a profile runs few iterations, and from the current model's coordinates it can stop
+    short where the effect is large; seen on a 2.5 ms delay, whose refined point scored worse
+    than its neighbours and left the estimate on the grid). With linear effects in the model
+    their shift's quadratic forms are kept per point (see :class:`GridProfile`).
     """
     n, m = len(ctx.cases), len(points)
     effs = [ctx.with_effect(name, p) for p in points]
     lin = [e for e in LINEAR_EFFECTS if e in ctx.effects]
+    starts = list(ctx.q)
+    if near is not None and near[0].Q is not None:
+        starts = [near[0].Q[t, near[1]] for t in range(n)]
     args = [(q, idx, effs, [skip is not None and skip(t, p) for p in points], ctx.null[t],
              restart, bool(lin))
-            for t, (q, idx) in enumerate(zip(ctx.q, ctx.idx, strict=True))]
+            for t, (q, idx) in enumerate(zip(starts, ctx.idx, strict=True))]
     rows = map_cases(_grid_row, ctx.cases, args)
     C = np.array([r[0] for r in rows]).reshape(n, m)
+    Q = np.array([r[5] for r in rows])
     last = next((r for r in reversed(rows) if r[1]), None)  # the bounds of the last point tried
     if not lin or last is None:
-        return GridProfile(list(points), C)
+        return GridProfile(list(points), C, Q=Q)
     keys, k = last[1], len(last[1])
     G = np.array([r[2] if r[1] else np.zeros((m, k)) for r in rows])
     HH = np.array([r[3] if r[1] else np.zeros((m, k, k)) for r in rows])
     lo, hi = last[4]
-    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi))
+    return GridProfile(list(points), C, G, HH, tuple(keys), np.array(lo), np.array(hi), Q)
 
 
 def _grid_row(
     case: Case, q: Array, idx: Array, effs: Sequence[M.Effects], skips: Sequence[bool],
     null: float, restart: bool, lin: bool,
 ) -> tuple[Array, tuple[tuple[str, str], ...], Array | None, Array | None,
-           tuple[list[float], list[float]]]:
+           tuple[list[float], list[float]], Array]:
     """One test's row of a grid profile: the points in order, each warm-started from the last.
 
     Returns the costs, and with linear effects in the model the keys, gradients and Hessians
-    of their shift's quadratic forms (zero at skipped points) and the keys' bounds.
+    of their shift's quadratic forms (zero at skipped points) and the keys' bounds; and the
+    NVEP coordinates found at each point.
     """
     m = len(effs)
     C = np.zeros(m)
+    Qs = np.tile(q, (m, 1))
     G = HH = None
     keys: tuple[tuple[str, str], ...] = ()
     lo: list[float] = []
@@ -283,7 +294,7 @@ def _grid_row(
             continue
         ev = M.evaluate(case, eff, qs, idx, iters=1, restart=restart)
         C[j] = ev.cost
-        qs = ev.q
+        qs = Qs[j] = ev.q
         if lin:
             kk, g, H, lo, hi = shift_forms(eff, case, ev.q, idx)
             keys = tuple(kk)
@@ -292,7 +303,7 @@ def _grid_row(
                 HH = np.zeros((m, len(kk), len(kk)))
             G[j] = g
             HH[j] = H
-    return C, keys, G, HH, (list(lo), list(hi))
+    return C, keys, G, HH, (list(lo), list(hi)), Qs
 
 
 def _refit_q(case: Case, eff: M.Effects, q: Array) -> Array:
@@ -302,6 +313,10 @@ def _refit_q(case: Case, eff: M.Effects, q: Array) -> Array:
 def refit_q(ctx: Context, eff: M.Effects) -> list[Array]:
     """Every test's NVEP refitted under ``eff`` (on every sample), from the context's."""
     return map_cases(_refit_q, ctx.cases, [(eff, q) for q in ctx.q])
+
+
+#: vertices of the parabola :func:`refine_grid` tries at most
+REFINE_VERTICES = 5
 
 
 def refine_grid(
@@ -324,13 +339,19 @@ def refine_grid(
             new.append(mid(vals[j], vals[order[nb]]))
     base = {k: v for k, v in gp.points[j].items() if k != key}
     pts = [{**base, key: v} for v in new]
-    merged = merge(gp, grid_profile(ctx, name, pts, skip)) if pts else gp
-    # parabola through the best point and its two neighbours on the parameter axis (twice)
-    for _ in range(2):
+    merged = gp
+    for p in pts:  # each from the best point's per-test fit
+        merged = merge(merged, grid_profile(ctx, name, [p], skip, near=(gp, j)))
+    # parabola through the best point and its two neighbours on the parameter axis, until it
+    # lands on a point already tried (within 0.1 %): a residual error of the estimate is left
+    # for the next candidate to take up (a delay 2 % long reads as a moving mass)
+    for _ in range(REFINE_VERTICES):
         v = vertex(merged, key, base, ctx.null, w, ctx.neff, log_scale)
         if v is None:
             break
-        merged = merge(merged, grid_profile(ctx, name, [{**base, key: v}], skip))
+        jb = merged.best(ctx.null, w, ctx.neff)[0]
+        merged = merge(merged, grid_profile(ctx, name, [{**base, key: v}], skip,
+                                            near=(merged, jb)))
     return merged
 
 
@@ -353,7 +374,8 @@ def pattern_search(
                     p = dict(cur)
                     p[key] = (cur[key] * math.exp(sgn * st[key]) if log_scale[key]
                               else cur[key] + sgn * st[key])
-                    ex = grid_profile(ctx, name, [p], skip)
+                    ex = grid_profile(ctx, name, [p], skip,
+                                      near=(gp, gp.points.index(cur)))
                     gp = merge(gp, ex)
                     sc = ex.best(ctx.null, w, ctx.neff)[1]
                     if sc < best - 1e-9 * abs(best):

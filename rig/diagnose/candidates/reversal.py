@@ -69,8 +69,11 @@ class ReversalTravel(Candidate):
     #: a series spring and a freeplay act over the same first tenths of a mm after each
     #: reversal, and their models are approximate there (at 1 kHz the series spring's stiffness
     #: comes out 1.35-1.81x; docs/diagnose.md): beside them the profile would take up their
-    #: models' leftovers (seed 505 of the confusion table)
-    confounded_by = ("compliance", "backlash")
+    #: models' leftovers (seed 505 of the confusion table). A force-channel lag moves the
+    #: yield transition after each reversal, and its estimate is biased by a fraction of a
+    #: percent there (a 2.5 ms delay: 2.515-2.525 ms, the least-squares optimum on every
+    #: sample): the profile took up the rest (a false 5 N RMS profile named beside it)
+    confounded_by = ("compliance", "backlash", "sensor_delay")
 
     def blocked(self, ctx: Context) -> str | None:
         """The open-world term's gate: the current model's residual must repeat.
