@@ -236,6 +236,11 @@ class Profile:
         w = np.ones(len(self.null)) if w is None else w
         best: Point | None = None
         best_s = math.inf
+        # a form with more free coefficients pays for them (BIC): nested forms (a friction
+        # linear along the stroke, or linear + quadratic) would otherwise always pick the
+        # largest, whose superfluous coefficient the bootstrap then finds unstable
+        kmin = min((len(o.keys) for o in self.options if isinstance(o, QuadProfile)), default=0)
+        per_coef = math.log(max(float(np.sum(w * self.neff)), 2.0))
         for o, opt in enumerate(self.options):
             if option is not None and o != option:
                 continue
@@ -245,6 +250,7 @@ class Profile:
             else:
                 beta = opt.solve(self.null, w, self.neff)
                 s = log_score(opt.costs_at(beta, self.null), self.null, w, self.neff)
+                s += (len(opt.keys) - kmin) * per_coef
                 pt = (o, beta)
             if s < best_s:
                 best, best_s = pt, s

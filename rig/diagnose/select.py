@@ -49,6 +49,11 @@ MODE_BIC = 10.0  # BIC difference below which two modes of an effect are not tol
 #: an information criterion passes a force far below the load cell's resolution (a 12 g
 #: "inertia" of 0.04 N on a 1 kN damper); an effect worth naming explains more than that
 MATERIAL_COST_SHARE = 0.005
+#: beside accepted effects, the largest change a candidate makes to the predicted force (net
+#: of the per-test NVEP refit) must reach this many times the test's force noise somewhere:
+#: a smaller one is as likely what an accepted effect's model leaves (its estimate is never
+#: exact: an end stop's contact 12 um off, a 2.5 ms delay 0.6 % long) as physics of its own
+MAGNITUDE_NOISES = 3.0
 
 
 @dataclass
@@ -206,6 +211,23 @@ def _change(cand: Candidate, a: Mapping[str, float], b: Mapping[str, float]) -> 
                default=0.0)
 
 
+def largest_change(state0: State, state1: State) -> tuple[float, float]:
+    """The largest change of the predicted force between two models, and that test's noise.
+
+    Over every test, relative to its force noise: (change [N], noise [N]) of the test where
+    the change is the most noises.
+    """
+    best, noise, ratio = 0.0, 0.0, -1.0
+    for c, a, b in zip(state0.cases, state0.evals, state1.evals, strict=True):
+        if a.Fhat.shape != b.Fhat.shape:
+            continue
+        d = float(np.max(np.abs(b.Fhat - a.Fhat)))
+        r = d / max(c.noise_n, 1e-12)
+        if r > ratio:
+            best, noise, ratio = d, c.noise_n, r
+    return best, noise
+
+
 def assess(
     cand: Candidate, ctx: Context, state: State, validation: State | None, seed: int = 0,
 ) -> Trial:
@@ -259,6 +281,13 @@ def assess(
     if dbic < -BIC_MIN and not share >= MATERIAL_COST_SHARE:
         reasons.append(f"materiality: it removes {100 * share:.2f} % of the residual sum of "
                        f"squares (needs {100 * MATERIAL_COST_SHARE:g} %)")
+    if state.effects:
+        change, noise = largest_change(state, new)
+        ev["largest_change_N"] = {"change": change, "force_noise": noise}
+        if not change >= MAGNITUDE_NOISES * noise:
+            reasons.append(f"magnitude: beside {', '.join(state.effects)} it changes the "
+                           f"predicted force by at most {change:.3g} N, within "
+                           f"{MAGNITUDE_NOISES:g} times the force noise ({noise:.3g} N)")
     # held-out halves: where the effect acts in both halves (its score at the full-data
     # estimate below -BIC_MIN on each), the parameters fitted on either must improve the other
     wa, wb = halves(state.cases)
@@ -404,6 +433,7 @@ def forward_select(
     ambiguities: list[dict[str, Any]] = []
     hopeless: set[str] = set()
     traded: dict[str, tuple[Trial, tuple[str, ...]]] = {}
+    small: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # failed the magnitude alone
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     nested |= {(g, c) for c, g in nested}  # either way round
@@ -443,6 +473,8 @@ def forward_select(
                 if state.effects and t.name not in traded and _bootstrap_only(t):
                     # the first round it traded off: with the effects then in the model
                     traded[t.name] = (t, tuple(state.effects))
+                if t.name not in small and _small_only(t):
+                    small[t.name] = (t, tuple(state.effects))
         if not ok:
             break
         for t, others in [(t, confounded(t, state)) for t in ok]:
@@ -510,6 +542,8 @@ def forward_select(
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
+    ambiguities.extend(too_small(small, [t.name for t in steps],
+                                 {a["effect"] for a in ambiguities}))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
 
@@ -553,6 +587,35 @@ def _bootstrap_only(tr: Trial) -> bool:
     d = float(tr.evidence.get("delta_bic", 0.0))
     return d <= TRADE_DBIC and bool(tr.reasons) and all(r.startswith("bootstrap")
                                                         for r in tr.reasons)
+
+
+def _small_only(tr: Trial) -> bool:
+    """Whether a rejected trial failed the magnitude beside accepted effects alone."""
+    return bool(tr.reasons) and all(r.startswith("magnitude: beside") for r in tr.reasons)
+
+
+def too_small(small: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],
+              already: Collection[str]) -> list[dict[str, Any]]:
+    """Candidates that passed every piece of evidence beside accepted effects but the magnitude.
+
+    Reported as not separable from those effects: so small a force is as likely what their
+    models leave as an effect of its own (``MAGNITUDE_NOISES``).
+    """
+    out: list[dict[str, Any]] = []
+    for name, (tr, beside) in small.items():
+        if name in chosen or name in already:
+            continue
+        lc = tr.evidence.get("largest_change_N", {})
+        out.append({
+            "effect": name, "what": f"not separable from {', '.join(beside)}",
+            "reason": (f"beside {', '.join(beside)} it passes the evidence (dBIC "
+                       f"{float(tr.evidence['delta_bic']):.0f}) but changes the predicted force "
+                       f"by at most {float(lc.get('change', 0.0)):.2g} N, within "
+                       f"{MAGNITUDE_NOISES:g} times the force noise "
+                       f"({float(lc.get('force_noise', 0.0)):.2g} N): as likely what their "
+                       "models leave (no estimate is exact) as an effect of its own"),
+        })
+    return out
 
 
 def trades_off(traded: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],

@@ -222,3 +222,37 @@ def test_a_long_force_delay_is_named_alone_and_to_within_two_percent(
     assert list(found) == ["sensor_delay"], (list(found), alike)
     assert found["sensor_delay"]["delay_ms"] == pytest.approx(2.5, rel=0.02)
     assert alike.get("reversal_travel") in ("", None, "not separable from sensor_delay"), alike
+
+
+def test_a_force_within_three_noises_beside_an_effect_is_reported_not_named(
+    tmp_path: Path,
+) -> None:
+    # a cavitation on the rebound stroke (the realistic row's is on compression), seed 701:
+    # beside the cavitation a reversal profile passed every piece of evidence (dBIC -401) and
+    # was named, though it changes the predicted force by 5.8 N at most, under three times the
+    # 2 N force noise: as likely what the cavitation's model leaves. Reported, not named
+    sc = Scenario({"cavitation": {"stroke": "rebound"}}, 701)
+    rep = run(sc, tmp_path)
+    names = [e["name"] for e in rep["effects"]]
+    alike = {n["effect"]: n for n in rep["not_identifiable"]}
+    assert names == ["cavitation"], (names, list(alike))
+    assert alike["reversal_travel"]["what"] == "not separable from cavitation", alike
+    assert "within 3 times the force noise" in alike["reversal_travel"]["reason"]
+    rej = {r["name"]: r for r in rep["rejected"]}
+    lc = rej["reversal_travel"]["evidence"]["largest_change_N"]
+    assert lc["change"] < 3.0 * lc["force_noise"]
+
+
+def test_a_friction_linear_along_the_stroke_is_named_in_its_own_form(tmp_path: Path) -> None:
+    # a friction falling along the stroke with no curvature (slope -1.2 N/mm; the realistic
+    # row's rises and curves), seed 701: the candidate's forms (linear, quadratic, both) were
+    # chosen on their cost alone, so the largest won and its curvature, zero in truth, failed
+    # the bootstrap; the open-world term was named instead. A form pays for its coefficients
+    sc = Scenario({"stroke_friction": {"slope_N_mm": -1.2, "curvature_N_mm2": 0.0}}, 701)
+    rep = run(sc, tmp_path)
+    found = {e["name"]: e["parameters"] for e in rep["effects"]}
+    assert list(found) == ["stroke_friction"], (list(found), rep["rejected"])
+    sf = found["stroke_friction"]
+    assert sf["curvature_N_mm2"] == 0.0
+    key, lo, hi = TOLERANCE["stroke_friction"]
+    assert lo <= sf[key] / truth(sc)["stroke_friction"][key] <= hi
