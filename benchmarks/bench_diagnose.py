@@ -1,7 +1,8 @@
 """Benchmark of ``rig diagnose``: timing on a 54-test campaign, and the confusion table.
 
     python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
-                                        [--skip-table] [--effects A,B] [--pairs] [--json OUT]
+                                        [--skip-table] [--effects A,B] [--pairs] [--other]
+                                        [--json OUT]
 
 **Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
@@ -22,6 +23,12 @@ The seeds differ from the ones the method was developed on (1-13) and from the t
 the seed ``--first-seed``: what is named, what is reported as not separable, and the found /
 true ratios; exit 1 unless every pair is named exactly or one of it is named and the other
 reported as not separable from it.
+
+**Other magnitudes and forms** (``--other``). Each effect of ``OTHER_FORMS`` (a stronger or
+another-shaped setting than both rows of the table: a 2.5 ms delay, a rebound cavitation, a
+one-sided stop, a falling linear stroke friction...) hidden alone on ``--first-seed``: named
+alone or not, and found / true against the table's tolerance (printed, not a target: the
+figures are reported as measured).
 """
 
 from __future__ import annotations
@@ -188,6 +195,30 @@ def pairs(seed: int, tmp: Path) -> dict[str, Any]:
             "reported": sum(r["reported_alike"] for r in runs), "of": len(runs)}
 
 
+def other_forms(seed: int, tmp: Path) -> dict[str, Any]:
+    """Each effect of ``OTHER_FORMS`` hidden alone: named alone, and found / true."""
+    runs = []
+    for k, (label, (effect, settings)) in enumerate(S.OTHER_FORMS.items()):
+        sc = S.Scenario({effect: dict(settings)}, seed, label=label)
+        d, dt = record_and_diagnose(sc, tmp / f"other{k}")
+        named = [e["name"] for e in d.effects]
+        found = {e["name"]: e["parameters"] for e in d.effects}
+        key, lo, hi = S.TOLERANCE[effect]
+        true = S.truth(sc).get(effect, {}).get(key)
+        got = found.get(effect, {}).get(key)
+        ratio = got / true if isinstance(got, float) and true else None
+        alone = named == [effect]
+        runs.append({"form": label, "effect": effect, "seed": seed, "named": named,
+                     "alone": alone, "key": key, "found_over_true": ratio,
+                     "within_tolerance": ratio is not None and lo <= ratio <= hi,
+                     "time_s": dt})
+        shown = f"{key} {ratio:.3f}x" if ratio is not None else ""
+        print(f"  {label:38s} named {', '.join(named) or '(none)':34s} "
+              f"{'alone' if alone else 'NOT ALONE'}  {shown}  {dt:5.1f} s", flush=True)
+    return {"runs": runs, "alone": sum(r["alone"] for r in runs), "of": len(runs),
+            "within_tolerance": sum(r["within_tolerance"] for r in runs)}
+
+
 def table(rows: dict[str, dict[str, int]]) -> str:
     """The confusion table in Markdown."""
     cols = [*EFFECT_NAMES, "(none)"]
@@ -213,6 +244,9 @@ def main() -> int:
     ap.add_argument("--json", metavar="OUT", help="write every figure and run as JSON")
     ap.add_argument("--pairs", action="store_true",
                     help="also hide two effects at once (the pairs of PAIRS, --first-seed)")
+    ap.add_argument("--other", action="store_true",
+                    help="also hide each effect of OTHER_FORMS (magnitudes and forms outside "
+                         "the table) alone, on --first-seed")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")
@@ -262,6 +296,12 @@ def main() -> int:
             doc["pairs"] = pr
             print(f"  both named: {pr['both']} of {pr['of']}; one named and the other "
                   f"reported as not separable from it: {pr['reported']}")
+        if args.other:
+            print(f"other magnitudes and forms: seed {args.first_seed}")
+            ot = other_forms(args.first_seed, tmp)
+            doc["other"] = ot
+            print(f"  named alone: {ot['alone']} of {ot['of']}; within the tolerance: "
+                  f"{ot['within_tolerance']} of {ot['of']}")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
     if "pairs" in doc and doc["pairs"]["both"] + doc["pairs"]["reported"] < doc["pairs"]["of"]:

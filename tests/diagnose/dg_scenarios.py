@@ -57,6 +57,33 @@ STROKE_MAGNITUDES: dict[str, dict[str, dict[str, Any]]] = {
 }
 ALL_MAGNITUDES = {**MAGNITUDES, **STROKE_MAGNITUDES}
 
+# one effect at a magnitude or in a form outside both rows above (issue 12: the acceptance
+# check uses other magnitudes and forms): key -> (effect, settings). Written in session 15
+# before the method was changed on seeds 701/702; every other seed is unseen
+OTHER_FORMS: dict[str, tuple[str, dict[str, Any]]] = {
+    "accumulator 35 bar, tared, isothermal": (
+        "accumulator", {"pressure_bar": 35.0, "tared": True, "polytropic_index": 1.0}),
+    "inertia 8 kg": ("inertia", {"mass_kg": 8.0}),
+    "friction 60 N, 3 mm/s": ("friction", {"force_N": 60.0, "smoothing_mm_s": 3.0}),
+    "thermal 0.03/K, no thermocouple": (
+        "thermal_drift", {"viscosity_per_K": 0.03, "record_temperature": False}),
+    "field lag 30 ms": ("field_lag", {"time_constant_ms": 30.0}),
+    "remanence 0.10": ("remanence", {"fraction": 0.10}),
+    "compliance 2.5 kN/mm": ("compliance", {"stiffness_N_mm": 2500.0}),
+    "low-pass 80 Hz": ("sensor_delay", {"mode": "lowpass", "cutoff_Hz": 80.0}),
+    "delay 2.5 ms": ("sensor_delay", {"delay_ms": 2.5}),
+    "gap 0.5 mm": ("backlash", {"gap_mm": 0.5}),
+    "cavitation on rebound": ("cavitation", {"stroke": "rebound"}),
+    "asymmetry 25 %, yield only": (
+        "asymmetry", {"yield_asymmetry": 0.25, "damping_asymmetry": 0.0}),
+    "end stop on compression only": ("end_stop", {"ends": "compression"}),
+    "stroke friction falling, linear": (
+        "stroke_friction", {"slope_N_mm": -1.2, "curvature_N_mm2": 0.0}),
+    "reversal +200 N/A over 0.2 mm": (
+        "reversal_travel", {"travel_mm": [0.0, 0.1, 0.2], "force_N": [0.0, 0.0, 0.0],
+                            "force_per_A_N": [200.0, 200.0, 0.0]}),
+}
+
 
 @dataclass(frozen=True)
 class Scenario:
