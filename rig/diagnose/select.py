@@ -434,6 +434,7 @@ def forward_select(
     hopeless: set[str] = set()
     traded: dict[str, tuple[Trial, tuple[str, ...]]] = {}
     small: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # failed the magnitude alone
+    unsettled: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # gains, yet the error rises
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     nested |= {(g, c) for c, g in nested}  # either way round
@@ -475,6 +476,8 @@ def forward_select(
                     traded[t.name] = (t, tuple(state.effects))
                 if t.name not in small and _small_only(t):
                     small[t.name] = (t, tuple(state.effects))
+                if state.effects and t.name not in unsettled and _unsettled(t):
+                    unsettled[t.name] = (t, tuple(state.effects))
         if not ok:
             break
         for t, others in [(t, confounded(t, state)) for t in ok]:
@@ -544,6 +547,8 @@ def forward_select(
                                   {a["effect"] for a in ambiguities}))
     ambiguities.extend(too_small(small, [t.name for t in steps],
                                  {a["effect"] for a in ambiguities}))
+    ambiguities.extend(too_small(unsettled, [t.name for t in steps],
+                                 {a["effect"] for a in ambiguities}, _unsettled_reason))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
 
@@ -594,27 +599,50 @@ def _small_only(tr: Trial) -> bool:
     return bool(tr.reasons) and all(r.startswith("magnitude: beside") for r in tr.reasons)
 
 
+def _small_reason(tr: Trial, beside: str) -> str:
+    lc = tr.evidence.get("largest_change_N", {})
+    return (f"beside {beside} it passes the evidence (dBIC "
+            f"{float(tr.evidence['delta_bic']):.0f}) but changes the predicted force by at most "
+            f"{float(lc.get('change', 0.0)):.2g} N, within {MAGNITUDE_NOISES:g} times the force "
+            f"noise ({float(lc.get('force_noise', 0.0)):.2g} N): as likely what their models "
+            "leave (no estimate is exact) as an effect of its own")
+
+
+def _unsettled(tr: Trial) -> bool:
+    """Whether a rejected trial gains at least ``TRADE_DBIC`` yet raises the squared error.
+
+    The information criterion sums the log cost ratio over the tests: it gains where some
+    tests' fits improve many-fold while others' get worse. Beside the effects in the model the
+    candidate's per-test fits then land in different basins: the two cannot be fitted together.
+    """
+    d = float(tr.evidence.get("delta_bic", 0.0))
+    return d <= TRADE_DBIC and float(tr.evidence.get("residual_share_removed", 0.0)) < 0.0
+
+
+def _unsettled_reason(tr: Trial, beside: str) -> str:
+    return (f"beside {beside} it gains dBIC {float(tr.evidence['delta_bic']):.0f} summed over "
+            "the tests' log costs, yet raises the summed squared error by "
+            f"{-100 * float(tr.evidence['residual_share_removed']):.0f} %: the tests' fits of "
+            "the two together land in different basins, and whether it acts cannot be told "
+            "from these tests with this model")
+
+
 def too_small(small: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],
-              already: Collection[str]) -> list[dict[str, Any]]:
+              already: Collection[str],
+              why: Callable[[Trial, str], str] = _small_reason) -> list[dict[str, Any]]:
     """Candidates that passed every piece of evidence beside accepted effects but the magnitude.
 
     Reported as not separable from those effects: so small a force is as likely what their
-    models leave as an effect of its own (``MAGNITUDE_NOISES``).
+    models leave as an effect of its own (``MAGNITUDE_NOISES``). With another ``why``, the
+    candidates of another such rule (``_unsettled``).
     """
     out: list[dict[str, Any]] = []
     for name, (tr, beside) in small.items():
         if name in chosen or name in already:
             continue
-        lc = tr.evidence.get("largest_change_N", {})
-        out.append({
-            "effect": name, "what": f"not separable from {', '.join(beside)}",
-            "reason": (f"beside {', '.join(beside)} it passes the evidence (dBIC "
-                       f"{float(tr.evidence['delta_bic']):.0f}) but changes the predicted force "
-                       f"by at most {float(lc.get('change', 0.0)):.2g} N, within "
-                       f"{MAGNITUDE_NOISES:g} times the force noise "
-                       f"({float(lc.get('force_noise', 0.0)):.2g} N): as likely what their "
-                       "models leave (no estimate is exact) as an effect of its own"),
-        })
+        others = ", ".join(beside)
+        out.append({"effect": name, "what": f"not separable from {others}",
+                    "reason": why(tr, others)})
     return out
 
 

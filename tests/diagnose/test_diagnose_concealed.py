@@ -256,3 +256,24 @@ def test_a_friction_linear_along_the_stroke_is_named_in_its_own_form(tmp_path: P
     assert sf["curvature_N_mm2"] == 0.0
     key, lo, hi = TOLERANCE["stroke_friction"]
     assert lo <= sf[key] / truth(sc)["stroke_friction"][key] <= hi
+
+
+def test_a_mass_whose_fits_beside_a_freeplay_do_not_settle_is_reported(tmp_path: Path) -> None:
+    # pairs benchmark seed 614, backlash + inertia: beside the freeplay the mass gains dBIC
+    # -2324 summed over the tests' log costs but raises the summed squared error by 64 % (the
+    # loose-rod fits land in different basins test by test: the model's gap closes a sample
+    # early or late, a one-sample spike of up to 1.8 kN); it was rejected and said nothing of.
+    # Now it is reported as not separable from the freeplay, which is named
+    sc = Scenario({"backlash": dict(MAGNITUDES["backlash"]["realistic"]),
+                   "inertia": dict(MAGNITUDES["inertia"]["realistic"])}, 614)
+    rep = run(sc, tmp_path)
+    names = [e["name"] for e in rep["effects"]]
+    alike = {n["effect"]: n for n in rep["not_identifiable"]}
+    assert names == ["backlash"], (names, list(alike))
+    assert alike["inertia"]["what"] == "not separable from backlash", alike
+    assert "raises the summed squared error" in alike["inertia"]["reason"]
+    rej = {r["name"]: r for r in rep["rejected"]}
+    ev = rej["inertia"]["evidence"]
+    assert ev["delta_bic"] < -100.0 and ev["residual_share_removed"] < 0.0
+    key, lo, hi = TOLERANCE["backlash"]
+    assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["backlash"][key] <= hi
