@@ -78,3 +78,23 @@ def test_a_freeplay_crossed_with_the_rod_held_is_named_with_its_gap() -> None:
     assert rep["gap_mm"] * 1e-3 == pytest.approx(gap_true, rel=0.05)
     assert tr.state is not None
     assert tr.state.force_error() < 0.5 * start.force_error()
+
+
+def test_a_friction_along_the_stroke_beside_the_freeplay_is_not_named() -> None:
+    # beside the foreign freeplay (0.78 mm, rod held) a quadratic friction along the stroke
+    # (about 26 N at mid-stroke, -6 N at the ends) passes every piece of evidence: it takes up
+    # what the freeplay's model leaves after each reversal, which in a sinusoidal test is at
+    # the stroke ends. It was named beside the freeplay once the candidate's forms paid for
+    # their coefficients; it is confounded with the freeplay (reported, not named)
+    from rig.diagnose.candidates.grid import Backlash
+    from rig.diagnose.candidates.stroke import StrokeFriction
+    from rig.diagnose.select import assess, confounded, context
+
+    ident = load_cases([FOREIGN / "backlash" / "identification"])
+    start = baseline(ident)
+    bl = assess(Backlash(), context(start, lambda s: None), start, None, 0)
+    assert bl.accepted and bl.state is not None
+    tr = assess(StrokeFriction(), context(bl.state, lambda s: None), bl.state, None, 0)
+    assert tr.accepted, tr.reasons
+    assert tr.params.get("F2", 0.0) < 0.0
+    assert confounded(tr, bl.state) == "backlash"

@@ -410,6 +410,11 @@ class StrokeFriction(Candidate):
     name = "stroke_friction"
     linear = True
     generalizes = ("friction",)  # F1 = F2 = 0
+    #: in sinusoidal tests the stroke ends are where the velocity reverses, and a freeplay's
+    #: model is approximate just after each reversal: a friction that changes towards the ends
+    #: takes up what it leaves (the foreign plant's 0.78 mm freeplay: a quadratic friction,
+    #: 26 N at mid-stroke and -6 N at the ends, passed every piece of evidence beside it)
+    confounded_by = ("backlash",)
     params = (Param("F0", "force_mid_stroke_N", 1.0, -1000.0, 1000.0),
               Param("F1", "slope_N_mm", 1e-3, -1.0e5, 1.0e5),
               Param("F2", "curvature_N_mm2", 1e-6, -1.0e8, 1.0e8),
