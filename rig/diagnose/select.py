@@ -538,10 +538,14 @@ def forward_select(
         vstates.append(validation)
         rep = best.candidate.report(best.params, state.cases)
         say(f"accepted {best.name} ({best.option}): {rep}")
-    if len(steps) >= 2:
-        state, validation = polish(steps, state, validation, say)
-        states[-1] = state
-        vstates[-1] = validation
+        if len(steps) >= 2:
+            # the effects accepted before re-fitted beside this one before the next round: a
+            # form chosen while another effect's structure was in the residual (a friction
+            # linear along the stroke, chosen before the gas spring it curves beside) would
+            # leave the next candidate a remainder to take up
+            state, validation = polish(steps, state, validation, say)
+            states[-1] = state
+            vstates[-1] = validation
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
