@@ -476,7 +476,7 @@ def forward_select(
                     traded[t.name] = (t, tuple(state.effects))
                 if t.name not in small and _small_only(t):
                     small[t.name] = (t, tuple(state.effects))
-                if state.effects and t.name not in unsettled and _unsettled(t):
+                if t.name not in unsettled and _unsettled(t):
                     unsettled[t.name] = (t, tuple(state.effects))
         if not ok:
             break
@@ -624,10 +624,10 @@ def _unsettled(tr: Trial) -> bool:
 
 
 def _unsettled_reason(tr: Trial, beside: str) -> str:
-    return (f"beside {beside} it gains dBIC {float(tr.evidence['delta_bic']):.0f} summed over "
-            "the tests' log costs, yet raises the summed squared error by "
-            f"{-100 * float(tr.evidence['residual_share_removed']):.0f} %: the tests' fits of "
-            "the two together land in different basins, and whether it acts cannot be told "
+    return (f"{'beside ' + beside if beside else 'on its own'} it gains dBIC "
+            f"{float(tr.evidence['delta_bic']):.0f} summed over the tests' log costs, yet raises "
+            f"the summed squared error by {-100 * float(tr.evidence['residual_share_removed']):.0f}"
+            " %: the tests' fits land in different basins, and whether it acts cannot be told "
             "from these tests with this model")
 
 
@@ -638,14 +638,16 @@ def too_small(small: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence
 
     Reported as not separable from those effects: so small a force is as likely what their
     models leave as an effect of its own (``MAGNITUDE_NOISES``). With another ``why``, the
-    candidates of another such rule (``_unsettled``).
+    candidates of another such rule (``_unsettled``; from the first round, with no effect
+    beside it, reported as "fits do not settle").
     """
     out: list[dict[str, Any]] = []
     for name, (tr, beside) in small.items():
         if name in chosen or name in already:
             continue
         others = ", ".join(beside)
-        out.append({"effect": name, "what": f"not separable from {others}",
+        out.append({"effect": name,
+                    "what": f"not separable from {others}" if others else "fits do not settle",
                     "reason": why(tr, others)})
     return out
 

@@ -277,3 +277,15 @@ def test_a_mass_whose_fits_beside_a_freeplay_do_not_settle_is_reported(tmp_path:
     assert ev["delta_bic"] < -100.0 and ev["residual_share_removed"] < 0.0
     key, lo, hi = TOLERANCE["backlash"]
     assert lo <= rep["effects"][0]["parameters"][key] / truth(sc)["backlash"][key] <= hi
+
+
+def test_a_wide_gap_whose_fits_do_not_settle_is_reported(tmp_path: Path) -> None:
+    # a 0.5 mm gap on seed 703 (OTHER_FORMS; unseen when the rule was written for seed 614):
+    # the freeplay gains dBIC -965 on its own but raises the summed squared error by 15 %, and
+    # nothing is named. It is not named now either, but the report says so
+    sc = Scenario({"backlash": {"gap_mm": 0.5}}, 703)
+    rep = run(sc, tmp_path)
+    alike = {n["effect"]: n for n in rep["not_identifiable"]}
+    assert rep["effects"] == [], [e["name"] for e in rep["effects"]]
+    assert alike["backlash"]["what"] == "fits do not settle", alike
+    assert alike["backlash"]["reason"].startswith("on its own it gains dBIC")
