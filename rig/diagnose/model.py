@@ -454,29 +454,34 @@ def fit_nvep(
         return q
     x, v = np.ascontiguousarray(vw.x[sel]), np.ascontiguousarray(vw.v[sel])
     rounds = iters if (vw.heat is not None or vw.ay != 0.0 or vw.ac != 0.0) else 1
-    best_q, best_c = q, math.inf
+
+    def best_of(starts: list[Array]) -> tuple[Array, float, int]:
+        """The lowest-cost Levenberg-Marquardt fit over ``starts``, and which start won."""
+        bq, bc, won = starts[0], math.inf, 0
+        for k, q_start in enumerate(starts):
+            qn, cost, _nfev, _conv = kernels.nvep_lm(
+                x, v, y, np.clip(q_start, case.lower, case.upper), case.lower, case.upper,
+                True, max_iter, tol)
+            if cost < bc:
+                bq, bc, won = qn, cost, k
+        return bq, bc, won
+
+    best_q = q
     for r in range(max(1, rounds)):
         y = np.ascontiguousarray(target(vw, best_q if r else q)[sel])
         starts = [best_q if r else q]
         if restart and r == 0:
-            starts += [np.clip(s, case.lower, case.upper) for s in _starts(x, v, y, q)]
-        best_c = math.inf
-        won = 0
-        for k, q_start in enumerate(starts):
-            qn, cost, _nfev, _conv = kernels.nvep_lm(x, v, y, q_start, case.lower, case.upper,
-                                                     True, max_iter, tol)
-            if cost < best_c:
-                best_q, best_c, won = qn, cost, k
+            starts += _starts(x, v, y, q)
+        best_q, best_c, won = best_of(starts)
         if won > 0:
             # a restart won: the warm start sat in another basin, and the restarts were placed
             # about it; place them again about the winner (a 2.5 ms delay: a high-current
             # test's fit from the baseline's coordinates stayed 60x above its noise)
-            for q_start in _starts(x, v, y, best_q):
-                qn, cost, _nfev, _conv = kernels.nvep_lm(
-                    x, v, y, np.clip(q_start, case.lower, case.upper), case.lower, case.upper,
-                    True, max_iter, tol)
-                if cost < best_c:
-                    best_q, best_c = qn, cost
+            again = _starts(x, v, y, best_q)
+            if again:
+                q2, c2, _won = best_of(again)
+                if c2 < best_c:
+                    best_q = q2
     return best_q
 
 

@@ -549,10 +549,10 @@ def forward_select(
     ambiguities.extend(taken_up(rounds, [t.name for t in steps], nested))
     ambiguities.extend(trades_off(traded, [t.name for t in steps], nested,
                                   {a["effect"] for a in ambiguities}))
-    ambiguities.extend(too_small(small, [t.name for t in steps],
-                                 {a["effect"] for a in ambiguities}))
-    ambiguities.extend(too_small(unsettled, [t.name for t in steps],
-                                 {a["effect"] for a in ambiguities}, _unsettled_reason))
+    ambiguities.extend(reported(small, [t.name for t in steps],
+                                {a["effect"] for a in ambiguities}, _small_reason))
+    ambiguities.extend(reported(unsettled, [t.name for t in steps],
+                                {a["effect"] for a in ambiguities}, _unsettled_reason))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
 
@@ -631,18 +631,19 @@ def _unsettled_reason(tr: Trial, beside: str) -> str:
             "from these tests with this model")
 
 
-def too_small(small: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],
-              already: Collection[str],
-              why: Callable[[Trial, str], str] = _small_reason) -> list[dict[str, Any]]:
-    """Candidates that passed every piece of evidence beside accepted effects but the magnitude.
+def reported(found: Mapping[str, tuple[Trial, Sequence[str]]], chosen: Sequence[str],
+             already: Collection[str], why: Callable[[Trial, str], str]
+             ) -> list[dict[str, Any]]:
+    """Rejected candidates one rule reports: not separable from the effects beside them.
 
-    Reported as not separable from those effects: so small a force is as likely what their
-    models leave as an effect of its own (``MAGNITUDE_NOISES``). With another ``why``, the
-    candidates of another such rule (``_unsettled``; from the first round, with no effect
-    beside it, reported as "fits do not settle").
+    ``found`` holds each candidate's first trial the rule caught, with the effects then in the
+    model: ``_small_only`` (every piece of evidence passed but the magnitude: so small a force
+    is as likely what their models leave, ``MAGNITUDE_NOISES``) or ``_unsettled`` (a gain that
+    raises the squared error; from the first round, with no effect beside it, "fits do not
+    settle"). ``why`` words the reason. Not those chosen later or reported already.
     """
     out: list[dict[str, Any]] = []
-    for name, (tr, beside) in small.items():
+    for name, (tr, beside) in found.items():
         if name in chosen or name in already:
             continue
         others = ", ".join(beside)
