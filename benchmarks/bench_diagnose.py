@@ -2,7 +2,7 @@
 
     python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
                                         [--skip-table] [--effects A,B] [--pairs] [--other]
-                                        [--json OUT]
+                                        [--outside] [--json OUT]
 
 **Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
@@ -29,6 +29,13 @@ another-shaped setting than both rows of the table: a 2.5 ms delay, a rebound ca
 one-sided stop, a falling linear stroke friction...) hidden alone on ``--first-seed``: named
 alone or not, and found / true against the table's tolerance (printed, not a target: the
 figures are reported as measured).
+
+**Physics outside the library** (``--outside``). Each force of ``OUTSIDE_FORMS`` (an orifice's
+``v|v|``, a damping growing to the stroke ends, a breakaway friction, a position sensor's
+nonlinearity, mains hum...) written onto the recordings of an effect-free campaign (5 recorded
+cycles, so the residual's repeats show) on ``--first-seed``: what is named, against the sets of
+names that say nothing false of it (``unexplained``, or a named mechanism that is that physics,
+or nothing where the campaign cannot tell it); exit 1 on any other.
 """
 
 from __future__ import annotations
@@ -219,6 +226,32 @@ def other_forms(seed: int, tmp: Path) -> dict[str, Any]:
             "within_tolerance": sum(r["within_tolerance"] for r in runs)}
 
 
+def outside(seed: int, tmp: Path) -> dict[str, Any]:
+    """Each force of ``OUTSIDE_FORMS`` on an effect-free campaign: is what is named allowed?"""
+    sc = S.Scenario({}, seed, record_cycles=5)
+    null_i, null_v = S.record(sc, tmp / "null_ident"), S.record(sc, tmp / "null_val", True)
+    runs = []
+    for k, (label, form) in enumerate(S.OUTSIDE_FORMS.items()):
+        ident = S.inject(null_i, tmp / f"out{k}_ident", form.force, form.position)
+        val = S.inject(null_v, tmp / f"out{k}_val", form.force, form.position)
+        t0 = time.perf_counter()
+        d = diagnose(load_cases([ident]), load_cases([val]))
+        dt = time.perf_counter() - t0
+        named = sorted(e["name"] for e in d.effects)
+        ok = tuple(named) in form.allowed
+        desc = next((e.get("description", "") for e in d.effects
+                     if e["name"] == "unexplained"), "")
+        runs.append({"form": label, "what": form.what, "seed": seed, "named": named,
+                     "allowed": ok, "force_error_before": d.baseline["force_error"],
+                     "force_error_after": d.final["force_error"], "description": desc,
+                     "time_s": dt})
+        print(f"  {label:20s} named {', '.join(named) or '(none)':28s} "
+              f"{'allowed' if ok else 'NOT ALLOWED'}  force error "
+              f"{100 * d.baseline['force_error']:.3f} -> {100 * d.final['force_error']:.3f} %"
+              f"  {dt:5.1f} s", flush=True)
+    return {"runs": runs, "allowed": sum(r["allowed"] for r in runs), "of": len(runs)}
+
+
 def table(rows: dict[str, dict[str, int]]) -> str:
     """The confusion table in Markdown."""
     cols = [*EFFECT_NAMES, "(none)"]
@@ -247,6 +280,9 @@ def main() -> int:
     ap.add_argument("--other", action="store_true",
                     help="also hide each effect of OTHER_FORMS (magnitudes and forms outside "
                          "the table) alone, on --first-seed")
+    ap.add_argument("--outside", action="store_true",
+                    help="also write each force of OUTSIDE_FORMS (physics outside the "
+                         "library) onto an effect-free campaign of --first-seed")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")
@@ -302,11 +338,20 @@ def main() -> int:
             doc["other"] = ot
             print(f"  named alone: {ot['alone']} of {ot['of']}; within the tolerance: "
                   f"{ot['within_tolerance']} of {ot['of']}")
+        if args.outside:
+            print(f"physics outside the library: seed {args.first_seed}")
+            ou = outside(args.first_seed, tmp)
+            doc["outside"] = ou
+            print(f"  allowed: {ou['allowed']} of {ou['of']}")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
     if "pairs" in doc and doc["pairs"]["both"] + doc["pairs"]["reported"] < doc["pairs"]["of"]:
         print(f"MISSED: {doc['pairs']['of'] - doc['pairs']['both'] - doc['pairs']['reported']} "
               "pair(s) neither both named nor reported as not separable")
+        return 1
+    if "outside" in doc and doc["outside"]["allowed"] < doc["outside"]["of"]:
+        print(f"MISSED: {doc['outside']['of'] - doc['outside']['allowed']} force(s) outside "
+              "the library given a name that is not that physics")
         return 1
     if "timing" in doc and not doc["timing"]["pool_same_report"]:
         print("MISSED: the report on the pool differs from the serial one")

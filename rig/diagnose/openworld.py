@@ -54,6 +54,7 @@ from rig.diagnose.candidates.fitting import linear_profile, quad_forms
 from rig.diagnose.cases import Case
 from rig.diagnose.floor import cycle_split
 from rig.diagnose.profile import Context, Profile, QuadProfile
+from rig.diagnose.select import MAGNITUDE_NOISES
 
 Array = np.ndarray
 
@@ -181,6 +182,17 @@ class Unexplained(Candidate):
             c1 = sub.costs_at(beta, null)
             return float(np.sum(w * ctx.neff * np.log(c1 / np.maximum(null, 1e-300)))), beta
 
+        # each column's largest force per newton of coefficient, in force noises (the test
+        # where that is the most): a term whose force stays within MAGNITUDE_NOISES of the
+        # noise everywhere is as likely what the NVEP leaves as physics, and is not taken
+        reach = np.zeros(L)
+        for c in ctx.cases:
+            cols = columns(c, keys, c.x, c.v, self.refs)
+            reach = np.maximum(reach, np.max(np.abs(cols), axis=0) / max(c.noise_n, 1e-12))
+
+        def small(S: Sequence[int], beta: Array) -> Array:
+            return np.abs(beta) * reach[list(S)] < MAGNITUDE_NOISES
+
         chosen: list[int] = []
         score = 0.0
         self.selection = []
@@ -196,7 +208,9 @@ class Unexplained(Candidate):
                 d = np.sqrt(np.maximum(np.diag(Hs), 1e-300))
                 if not np.linalg.cond(Hs / np.outer(d, d)) < 1e6:
                     continue
-                s, _b = fit(S, np.ones(nt))
+                s, b = fit(S, np.ones(nt))
+                if small(S, b)[-1]:
+                    continue
                 if best is None or s < best[0]:
                     best = (s, j)
             if best is None or not best[0] < score - price:
@@ -210,6 +224,14 @@ class Unexplained(Candidate):
         W = [rng.multinomial(nt, np.full(nt, 1.0 / nt)).astype(float) for _ in range(50)]
         while chosen:
             _s, beta = fit(chosen, np.ones(nt))
+            tiny = small(chosen, beta)
+            if tiny.any():  # refitted beside the others, a term can shrink to the noise
+                worst = int(np.argmin(np.abs(beta) * reach[chosen]))
+                self.selection.append({"dropped": keys[chosen[worst]],
+                                       "largest_force_in_noises":
+                                       float(abs(beta[worst]) * reach[chosen[worst]])})
+                chosen.pop(worst)
+                continue
             draws = np.array([fit(chosen, w)[1] for w in W])
             lo, hi = np.percentile(draws, [5, 95], axis=0)
             spread = (hi - lo) / np.maximum(np.abs(beta), 1e-300)

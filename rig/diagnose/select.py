@@ -281,13 +281,13 @@ def assess(
     if dbic < -BIC_MIN and not share >= MATERIAL_COST_SHARE:
         reasons.append(f"materiality: it removes {100 * share:.2f} % of the residual sum of "
                        f"squares (needs {100 * MATERIAL_COST_SHARE:g} %)")
-    if state.effects:
-        change, noise = largest_change(state, new)
-        ev["largest_change_N"] = {"change": change, "force_noise": noise}
-        if not change >= MAGNITUDE_NOISES * noise:
-            reasons.append(f"magnitude: beside {', '.join(state.effects)} it changes the "
-                           f"predicted force by at most {change:.3g} N, within "
-                           f"{MAGNITUDE_NOISES:g} times the force noise ({noise:.3g} N)")
+    change, noise = largest_change(state, new)
+    ev["largest_change_N"] = {"change": change, "force_noise": noise}
+    if not change >= MAGNITUDE_NOISES * noise:
+        beside = f"beside {', '.join(state.effects)} " if state.effects else ""
+        reasons.append(f"magnitude: {beside}it changes the predicted force by at most "
+                       f"{change:.3g} N, within {MAGNITUDE_NOISES:g} times the force noise "
+                       f"({noise:.3g} N)")
     # held-out halves: where the effect acts in both halves (its score at the full-data
     # estimate below -BIC_MIN on each), the parameters fitted on either must improve the other
     wa, wb = halves(state.cases)
@@ -496,6 +496,7 @@ def forward_select(
         if not ok:
             break
         best = min(ok, key=lambda t: t.evidence["delta_bic"])
+        best = _simplest(best, ok, rejected, say)
         # (not a candidate containing the accepted one, or contained in it: a stable special
         # case is the better name for what the unstable general one gains)
         big = [t for t in trials if not t.accepted and _bootstrap_only(t)
@@ -554,6 +555,36 @@ def forward_select(
     ambiguities.extend(reported(unsettled, [t.name for t in steps],
                                 {a["effect"] for a in ambiguities}, _unsettled_reason))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+def _simplest(best: Trial, ok: Sequence[Trial], rejected: dict[str, Trial],
+              say: Callable[[str], None]) -> Trial:
+    """The accepted special case of ``best`` when what ``best`` adds to it is within the noise.
+
+    A candidate that contains another (``generalizes``: a friction along the stroke contains
+    the friction) gains at least as much in sample; when the two models' predictions differ
+    by less than ``MAGNITUDE_NOISES`` force noises everywhere, the general one's extra part is
+    as likely what the models leave as physics (a breakaway friction that fades with speed
+    took a 5 N curvature along the stroke), and the special case is the name.
+    """
+    simpler = [t for t in ok if t.name in best.candidate.generalizes and t.state is not None]
+    if not simpler or best.state is None:
+        return best
+    s = min(simpler, key=lambda t: t.evidence["delta_bic"])
+    assert s.state is not None
+    change, noise = largest_change(s.state, best.state)
+    if change >= MAGNITUDE_NOISES * noise:
+        return best
+    best.evidence["largest_change_N"] = {"change": change, "force_noise": noise,
+                                         "beside": s.name}
+    best.reasons.append(f"magnitude: its part beyond {s.name} changes the predicted force by "
+                        f"at most {change:.3g} N, within {MAGNITUDE_NOISES:g} times the force "
+                        f"noise ({noise:.3g} N): {s.name} is the name")
+    best.accepted = False
+    rejected[best.name] = best
+    say(f"  {best.name} not named: beyond {s.name} it changes the force by {change:.2g} N, "
+        f"within {MAGNITUDE_NOISES:g} noises")
+    return s
 
 
 def _not_named(tr: Trial, others: str, why: str, ambiguities: list[dict[str, Any]],

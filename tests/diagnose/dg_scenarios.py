@@ -9,6 +9,7 @@ diagnosis afterwards, never by it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -256,3 +257,93 @@ TOLERANCE: dict[str, tuple[str, float, float]] = {
     # holding part of it)
     "reversal_travel": ("rms_force_N", 0.8, 1.2),
 }
+
+
+# ---------------------------------------------------------------- physics outside the library
+#: a force on the load cell: (t [s], x / X, v [m/s], current [A]) -> N
+ForceLaw = Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Outside:
+    """Physics no candidate models, written onto an effect-free campaign's recordings.
+
+    ``allowed``: the sets of names a diagnosis may give (sorted; ``()`` names nothing) that
+    say nothing false about it; ``force`` adds to the load cell, ``position`` maps the true
+    x / X to the recorded one (a sensor's nonlinearity).
+    """
+
+    what: str
+    allowed: tuple[tuple[str, ...], ...]
+    force: ForceLaw | None = None
+    position: Callable[[np.ndarray], np.ndarray] | None = None
+
+
+def _tanh(v: np.ndarray, width: float) -> np.ndarray:
+    return np.asarray(np.tanh(v / width))
+
+
+# session 16: written before the method was changed, on effect-free seeds 821-822; 823 unseen
+OUTSIDE_FORMS: dict[str, Outside] = {
+    "orifice": Outside("turbulent orifice damping 400 N s^2/m^2 v|v|", (("unexplained",),),
+                       force=lambda t, xn, v, cur: 400.0 * v * np.abs(v)),
+    "taper": Outside("damping growing to the stroke ends 300 N s/m (x/X)^2 v",
+                     (("unexplained",),), force=lambda t, xn, v, cur: 300.0 * xn**2 * v),
+    "breakaway": Outside("40 N breakaway friction fading over 20 mm/s (Stribeck)",
+                         (("friction",), ("reversal_travel",), ("unexplained",)),
+                         force=lambda t, xn, v, cur: 40.0 * _tanh(v, 0.002)
+                         * np.exp(-np.abs(v) / 0.02)),
+    "current spring": Outside("a spring growing with the current 60 N I x/X",
+                              (("unexplained",),), force=lambda t, xn, v, cur: 60.0 * cur * xn),
+    "LVDT cubic": Outside("position sensor 1.5 % nonlinear at the range ends",
+                          ((), ("unexplained",)), position=lambda xn: xn + 0.015 * xn**3),
+    # (x / X) * 25.4 mm: the campaign's stroke
+    "ripple": Outside("15 N ripple of 5 mm pitch along the stroke", ((), ("unexplained",)),
+                      force=lambda t, xn, v, cur: 15.0 * np.sin(2 * np.pi * xn * 25.4 / 5.0)),
+    "mains hum": Outside("5 N of 50 Hz on the force channel", ((),),
+                         force=lambda t, xn, v, cur: 5.0 * np.sin(2 * np.pi * 50.0 * t + 0.3)),
+    "V bearing": Outside("bearing friction 30 N |x|/X", (("stroke_friction",), ("unexplained",)),
+                         force=lambda t, xn, v, cur: 30.0 * np.abs(xn) * _tanh(v, 0.001)),
+    "yield along stroke": Outside(
+        "yield force 80 N I (x/X)^2 (field not uniform): on one stroke a force of the speed",
+        ((), ("stroke_friction",), ("unexplained",)),
+        force=lambda t, xn, v, cur: 80.0 * cur * xn**2 * _tanh(v, 0.02)),
+    "current friction": Outside("seal friction (10 + 30 I) N", (("friction",), ("unexplained",)),
+                                force=lambda t, xn, v, cur: (10.0 + 30.0 * cur) * _tanh(v, 0.001)),
+}
+
+
+def inject(src: Path, dst: Path, force: ForceLaw | None = None,
+           position: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
+    """Copy the recording CSVs of ``src`` into ``dst`` with ``force`` / ``position`` applied.
+
+    x / X is the recorded position about the stroke's middle over the test amplitude; v the
+    drive's velocity (the sinusoid at the test frequency fitted to the recorded x, so no
+    sensor noise is differentiated), in m/s. The campaign index is copied as it is.
+    """
+    dst.mkdir()
+    for f in sorted(src.glob("*.csv")):
+        lines = f.read_text().splitlines()
+        head = [ln for ln in lines if ln.startswith("#")]
+        cols = lines[len(head)].split(",")
+        if "F_N" not in cols or "t_s" not in cols:
+            (dst / f.name).write_text(f.read_text())
+            continue
+        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[len(head) + 1:]])
+        meta = {ln[1:].split("=")[0].strip(): ln.split("=", 1)[1].strip() for ln in head}
+        t = data[:, cols.index("t_s")]
+        x = data[:, cols.index("x_mm")] * 1e-3
+        X = float(meta["amplitude_mm"]) * 1e-3
+        xmid = 0.5 * (x.max() + x.min())
+        w = 2.0 * np.pi * float(meta["frequency_Hz"])
+        basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+        a, b, _c = np.linalg.lstsq(basis, x, rcond=None)[0]
+        v = w * (a * np.cos(w * t) - b * np.sin(w * t))
+        xn = (x - xmid) / X
+        if force is not None:
+            data[:, cols.index("F_N")] += force(t, xn, v, float(meta["current_A"]))
+        if position is not None:
+            data[:, cols.index("x_mm")] = (xmid + X * position(xn)) * 1e3
+        body = "\n".join(",".join(f"{q:.9g}" for q in row) for row in data)
+        (dst / f.name).write_text("\n".join([*head, lines[len(head)]]) + "\n" + body + "\n")
+    return dst

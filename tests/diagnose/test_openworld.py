@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dg_scenarios import Scenario, record
+from dg_scenarios import OUTSIDE_FORMS, ForceLaw, Scenario, inject, record
 
 from rig.cli import main
 from rig.recording import read_recordings
@@ -31,26 +31,13 @@ INJECTED_N = 40.0
 SEED = 811  # an effect-free seed the method was not developed on
 
 
-def _inject(src: Path, dst: Path) -> Path:
-    """Copy the recording CSVs of ``src`` with the end-of-stroke drag added to F_N."""
-    dst.mkdir()
-    for f in sorted(src.glob("*.csv")):
-        lines = f.read_text().splitlines()
-        head = [ln for ln in lines if ln.startswith("#")]
-        cols = lines[len(head)].split(",")
-        if "F_N" not in cols or "t_s" not in cols:  # the campaign's index: copied as it is
-            (dst / f.name).write_text(f.read_text())
-            continue
-        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[len(head) + 1:]])
-        meta = {ln[1:].split("=")[0].strip(): ln.split("=", 1)[1].strip() for ln in head}
-        x = data[:, cols.index("x_mm")] * 1e-3
-        cur = float(meta["current_A"])
-        X = float(meta["amplitude_mm"]) * 1e-3
-        xn = (x - 0.5 * (x.max() + x.min())) / X
-        data[:, cols.index("F_N")] += INJECTED_N * cur * xn**2
-        body = "\n".join(",".join(f"{v:.9g}" for v in row) for row in data)
-        (dst / f.name).write_text("\n".join([*head, lines[len(head)]]) + "\n" + body + "\n")
-    return dst
+def _magnetic_pull(t: np.ndarray, xn: np.ndarray, v: np.ndarray, cur: float) -> np.ndarray:
+    """The end-of-stroke drag: ``40 N I (x / X)^2``."""
+    return INJECTED_N * cur * xn**2
+
+
+def _inject(src: Path, dst: Path, force: ForceLaw = _magnetic_pull) -> Path:
+    return inject(src, dst, force)
 
 
 @pytest.fixture(scope="module")
@@ -133,3 +120,62 @@ def test_a_force_outside_the_library_is_reported_as_unexplained(
     want = want - want.mean()
     diff = diff - diff.mean()
     assert np.sqrt(np.mean((diff - want) ** 2)) < 0.2 * np.sqrt(np.mean(want**2))
+
+
+#: the damping of OUTSIDE_FORMS["taper"], growing towards the stroke ends (a tapered
+#: bypass): c (x / X)^2 v [N s/m]
+TAPER_NS_M = 300.0
+
+
+def test_a_damping_growing_to_the_stroke_ends_is_unexplained_with_its_term(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """``300 N s/m (x / X)^2 v``: odd in v, even in x, outside the named library.
+
+    Session 16: the term was found (138 N ``@v x^2``) but a 0.06 N ``@x^5`` chosen beside it
+    failed the bootstrap (interval wider than the estimate) and nothing was named; a term
+    whose force stays within three force noises everywhere is no longer taken.
+    """
+    taper = OUTSIDE_FORMS["taper"].force
+    assert taper is not None
+    ident = _inject(null_data[0], tmp_path / "ident", taper)
+    val = _inject(null_data[1], tmp_path / "val", taper)
+    doc = _diagnose(ident, val, tmp_path / "taper.json")
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert [e["name"] for e in effects] == ["unexplained"]
+    e = effects[0]
+    terms = e["parameters"]["terms_N"]
+    v_ref = e["parameters"]["v_ref_mm_s"] * 1e-3
+    # the campaign-normalised column: (x / x_ref)^2 (v / v_ref), every test at one stroke
+    assert terms["@v x^2"] == pytest.approx(TAPER_NS_M * v_ref, rel=0.1)
+    noise = 3.0 * 2.5  # three times the simulated rig's force noise, about
+    assert all(abs(c) > noise for c in terms.values())
+    assert "even in x and odd in v" in e["description"]
+    assert "stroke ends" in e["description"]
+    base, final = doc["baseline"], doc["final"]
+    assert isinstance(base, dict) and isinstance(final, dict)
+    assert final["validation_force_error"] < 0.6 * base["validation_force_error"]
+
+
+def test_a_breakaway_friction_fading_with_speed_is_named_friction(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A 40 N friction at each reversal that fades over 20 mm/s (Stribeck): ``friction``.
+
+    Session 16: ``stroke_friction`` was named, its part beyond a constant friction a 5 N
+    curvature along the stroke (within three force noises): the special case is the name.
+    """
+    breakaway = OUTSIDE_FORMS["breakaway"].force
+    assert breakaway is not None
+    ident = _inject(null_data[0], tmp_path / "ident", breakaway)
+    val = _inject(null_data[1], tmp_path / "val", breakaway)
+    doc = _diagnose(ident, val, tmp_path / "stiction.json")
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert [e["name"] for e in effects] == ["friction"]
+    # what a sharp friction takes of it beside the per-test yield force: most of the peak
+    assert 20.0 < effects[0]["parameters"]["force_N"] < 40.0
+    rejected = {r["name"]: r["reasons"] for r in doc["rejected"]}
+    # the general form is turned down for its size beyond the friction, not for its fit
+    assert any(r.startswith("magnitude") for r in rejected["stroke_friction"])
