@@ -262,6 +262,16 @@ class Unexplained(Candidate):
                              dict(self.refs))
         return linear_profile(ctx, [qp], ["library"])
 
+    def drop(self, key: str, spread: float) -> None:
+        """Take the chosen term ``key`` out (its bootstrap interval over its estimate)."""
+        assert self.terms is not None
+        self.terms = tuple(k for k in self.terms if k != key)
+        self.params = tuple(p for p in self.params if p.key != key)
+        self.primary = self.terms
+        self.k = max(1, len(self.terms))
+        self.selection.append({"dropped": key, "interval_over_estimate": spread,
+                               "judged_on": "the evidence's bootstrap"})
+
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
         """No term chosen, a coefficient at zero, or one larger than ten peak forces."""
         if not self.terms:
@@ -303,12 +313,15 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
     xn, vn = np.sin(ph), np.cos(ph)
     curs = [abs(float(c.current_a or 0.0)) for c in cases]
     i_mean = float(np.mean(curs)) if curs else 0.0
+    # what each test's NVEP takes up of a term whatever it is (its offset: the term's mean;
+    # its viscous coefficients together: v; its yield force: sgn(v)) is not what was found:
+    # the symmetry, the place in the cycle and the scaling are of the rest
+    basis = np.column_stack([np.ones_like(ph), vn, BY_KEY["sgn(v)"][0].f(xn, vn)])
+    rest = np.eye(len(ph)) - basis @ np.linalg.pinv(basis)
     parts: dict[str, Array] = {}
     for k in keys:
         term, times_i, _camp = BY_KEY[k]
-        col = term.f(xn, vn)
-        # each test's offset takes up the term's mean: only its variation over the cycle shows
-        parts[k] = float(params[k]) * (col - col.mean()) * (i_mean if times_i else 1.0)
+        parts[k] = float(params[k]) * (rest @ term.f(xn, vn)) * (i_mean if times_i else 1.0)
     total = sum(parts.values(), np.zeros_like(ph))
     energy = {k: float(np.mean(p**2)) for k, p in parts.items()}
     e_all = sum(energy.values()) or 1.0
@@ -367,7 +380,14 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
                    "follows each test's own stroke and peak speed")
     kin = []
     odd_v_even_x = cls.get("even in x and odd in v", 0.0)
-    if odd_v_even_x > 0.3:
+    # of that class, the share in terms of the speed alone (v|v|, v^3, reversal): a damping
+    # law, wherever in the stroke its departure from the NVEP's falls
+    speed_only = sum(energy[k] for k in keys if "x" not in BY_KEY[k][0].name
+                     and BY_KEY[k][0].v_parity == "odd") / e_all
+    if odd_v_even_x > 0.3 and speed_only > 0.3 * odd_v_even_x:
+        kin.append("a damping law the NVEP's viscous law does not follow (v|v|: orifice "
+                   "flow; a fading friction after the reversals)")
+    if odd_v_even_x > 0.3 and odd_v_even_x - speed_only > 0.3 * odd_v_even_x:
         if rev > 0.5:
             kin.append("a friction or a preyield plateau after the reversals (friction, "
                        "stick-slip of the seals)")
@@ -424,6 +444,21 @@ def try_unexplained(state: Any, validation: Any, log: Callable[[str], None],
     ctx = S.context(state, log)
     cand = Unexplained()
     tr = S.assess(cand, ctx, state, validation, seed)
+    # the choice's bootstrap runs on the terms' quadratic forms at the current model's NVEP
+    # shapes; the evidence's on the candidate's profile. A term that holds on the first and
+    # not on the second is dropped, the least pinned down first, and the rest judged again
+    while (not tr.accepted and cand.terms and len(cand.terms) > 1
+           and any(r.startswith("bootstrap") for r in tr.reasons)):
+        iv = tr.evidence["bootstrap"]["interval_90"]
+        spread = {k: (iv[k][1] - iv[k][0]) / max(abs(float(tr.params.get(k, 0.0))), 1e-300)
+                  for k in cand.terms if k in iv}
+        worst = max(spread, key=lambda k: spread[k])
+        if not spread[worst] > 1.0:
+            break
+        cand.drop(worst, spread[worst])
+        log(f"  unexplained    {worst} dropped (90 % interval {spread[worst]:.2f} times its "
+            "estimate)")
+        tr = S.assess(cand, ctx, state, validation, seed)
     log(f"  unexplained    dBIC {tr.evidence['delta_bic']:10.1f}  terms "
         f"{', '.join(cand.terms or ()) or 'none'}  "
         f"{'accepted' if tr.accepted else 'rejected: ' + '; '.join(tr.reasons)}")
