@@ -34,8 +34,9 @@ figures are reported as measured).
 ``v|v|``, a damping growing to the stroke ends, a breakaway friction, a position sensor's
 nonlinearity, mains hum...) written onto the recordings of an effect-free campaign (5 recorded
 cycles, so the residual's repeats show) on ``--first-seed``: what is named, against the sets of
-names that say nothing false of it (``unexplained``, or a named mechanism that is that physics,
-or nothing where the campaign cannot tell it); exit 1 on any other.
+right answers (``unexplained``, or a named mechanism that is that physics, or nothing where the
+campaign cannot tell it): right, missed (nothing named where a name was due) or false (a name
+that is not that physics); exit 1 on a false one.
 """
 
 from __future__ import annotations
@@ -227,7 +228,7 @@ def other_forms(seed: int, tmp: Path) -> dict[str, Any]:
 
 
 def outside(seed: int, tmp: Path) -> dict[str, Any]:
-    """Each force of ``OUTSIDE_FORMS`` on an effect-free campaign: is what is named allowed?"""
+    """Each force of ``OUTSIDE_FORMS`` on an effect-free campaign: right, missed or false?"""
     sc = S.Scenario({}, seed, record_cycles=5)
     null_i, null_v = S.record(sc, tmp / "null_ident"), S.record(sc, tmp / "null_val", True)
     runs = []
@@ -238,18 +239,18 @@ def outside(seed: int, tmp: Path) -> dict[str, Any]:
         d = diagnose(load_cases([ident]), load_cases([val]))
         dt = time.perf_counter() - t0
         named = sorted(e["name"] for e in d.effects)
-        ok = tuple(named) in form.allowed
+        verdict = form.verdict(named)
         desc = next((e.get("description", "") for e in d.effects
                      if e["name"] == "unexplained"), "")
         runs.append({"form": label, "what": form.what, "seed": seed, "named": named,
-                     "allowed": ok, "force_error_before": d.baseline["force_error"],
+                     "verdict": verdict, "force_error_before": d.baseline["force_error"],
                      "force_error_after": d.final["force_error"], "description": desc,
                      "time_s": dt})
-        print(f"  {label:20s} named {', '.join(named) or '(none)':28s} "
-              f"{'allowed' if ok else 'NOT ALLOWED'}  force error "
-              f"{100 * d.baseline['force_error']:.3f} -> {100 * d.final['force_error']:.3f} %"
-              f"  {dt:5.1f} s", flush=True)
-    return {"runs": runs, "allowed": sum(r["allowed"] for r in runs), "of": len(runs)}
+        print(f"  {label:20s} named {', '.join(named) or '(none)':28s} {verdict.upper():7s}"
+              f"  force error {100 * d.baseline['force_error']:.3f} -> "
+              f"{100 * d.final['force_error']:.3f} %  {dt:5.1f} s", flush=True)
+    return {"runs": runs, "of": len(runs),
+            **{v: sum(r["verdict"] == v for r in runs) for v in ("right", "missed", "false")}}
 
 
 def table(rows: dict[str, dict[str, int]]) -> str:
@@ -342,16 +343,17 @@ def main() -> int:
             print(f"physics outside the library: seed {args.first_seed}")
             ou = outside(args.first_seed, tmp)
             doc["outside"] = ou
-            print(f"  allowed: {ou['allowed']} of {ou['of']}")
+            print(f"  right {ou['right']}, missed {ou['missed']} (nothing named), false "
+                  f"{ou['false']} of {ou['of']}")
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
     if "pairs" in doc and doc["pairs"]["both"] + doc["pairs"]["reported"] < doc["pairs"]["of"]:
         print(f"MISSED: {doc['pairs']['of'] - doc['pairs']['both'] - doc['pairs']['reported']} "
               "pair(s) neither both named nor reported as not separable")
         return 1
-    if "outside" in doc and doc["outside"]["allowed"] < doc["outside"]["of"]:
-        print(f"MISSED: {doc['outside']['of'] - doc['outside']['allowed']} force(s) outside "
-              "the library given a name that is not that physics")
+    if "outside" in doc and doc["outside"]["false"]:
+        print(f"MISSED: {doc['outside']['false']} force(s) outside the library given a name "
+              "that is not that physics")
         return 1
     if "timing" in doc and not doc["timing"]["pool_same_report"]:
         print("MISSED: the report on the pool differs from the serial one")

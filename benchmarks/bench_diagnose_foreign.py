@@ -1,6 +1,7 @@
 """Benchmark of ``rig diagnose`` on a plant rig did not write (``../shared/data/foreign/``).
 
     python benchmarks/bench_diagnose_foreign.py [--data DIR] [--campaign NAME ...] [--json OUT]
+    python benchmarks/bench_diagnose_foreign.py --outside [--data DIR] [--json OUT]
 
 Each campaign of the foreign set (an independently written damper plant, one hidden effect per
 campaign or none; README.md and answers.json there) is diagnosed as a user would: the
@@ -15,6 +16,12 @@ Targets (issue 12): every campaign exact, no false name, and the validation forc
 wherever an effect is present (for effects that act between tests, which the per-test refit
 absorbs, the validation tests' per-test parameters fitting the identified law better). The exit
 status is 1 when any target is missed.
+
+``--outside``: instead, each force of ``OUTSIDE_FORMS`` (``tests/diagnose/dg_scenarios.py``:
+physics no candidate models) is written onto the foreign null campaign's recordings (both
+folders), and what is named is scored right, missed (nothing named) or false (a name that is
+not that physics), as ``bench_diagnose.py --outside`` does on our own plant; exit 1 on a false
+one.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -30,6 +38,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "foreign"
 if not DEFAULT_DATA.is_dir():  # a worktree next to the shared folder
     DEFAULT_DATA = Path("/work/shared/data/foreign")
+
+sys.path.insert(0, str(ROOT / "tests" / "diagnose"))
+
+import dg_scenarios as S  # noqa: E402
 
 from rig.diagnose.cases import load_cases  # noqa: E402
 from rig.diagnose.parallel import case_pool  # noqa: E402
@@ -85,6 +97,32 @@ def _law_better(e: dict[str, Any]) -> bool:
     return False
 
 
+def outside(null: Path, seed: int) -> dict[str, Any]:
+    """Each force of ``OUTSIDE_FORMS`` on the null campaign: right, missed or false?"""
+    runs: dict[str, Any] = {}
+    print(f"physics outside the library, written onto {null}")
+    with tempfile.TemporaryDirectory() as td:
+        for k, (label, form) in enumerate(S.OUTSIDE_FORMS.items()):
+            folder = Path(td) / f"out{k}"
+            folder.mkdir()
+            for sub in ("identification", "validation"):
+                S.inject(null / sub, folder / sub, form.force, form.position)
+            r = run_campaign(folder, set(), seed)
+            r["verdict"] = form.verdict(r["named"])
+            r["what"] = form.what
+            runs[label] = r
+            print(f"  {label:20s} named {', '.join(r['named']) or '(none)':28s} "
+                  f"{r['verdict'].upper():7s} validation force error "
+                  f"{_pct(r['validation_force_error_before'])} -> "
+                  f"{_pct(r['validation_force_error_after'])} %  repeatable "
+                  f"{_pct(r['repeatable_force_error'])} / {_pct(r['non_repeatable_force_error'])}"
+                  f" %  {r['time_s']:5.1f} s", flush=True)
+    n = {v: sum(r["verdict"] == v for r in runs.values()) for v in ("right", "missed", "false")}
+    print(f"  right {n['right']}, missed {n['missed']} (nothing named), false {n['false']} of "
+          f"{len(runs)}")
+    return runs
+
+
 def _pct(x: float | None) -> str:
     return "   -  " if x is None else f"{100 * x:6.3f}"
 
@@ -97,7 +135,18 @@ def main() -> int:
                     help="only these campaigns (default: every one in answers.json)")
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     ap.add_argument("--json", metavar="OUT", help="write every figure as JSON")
+    ap.add_argument("--outside", action="store_true",
+                    help="write each force of OUTSIDE_FORMS onto the null campaign instead")
     args = ap.parse_args()
+    if args.outside:
+        if not (args.data / "null" / "identification").is_dir():
+            print(f"{args.data / 'null' / 'identification'}: not found (expected the foreign "
+                  "set's effect-free campaign)", file=sys.stderr)
+            return 2
+        runs = outside(args.data / "null", args.seed)
+        if args.json:
+            Path(args.json).write_text(json.dumps(runs, indent=2, default=str) + "\n")
+        return 1 if any(r["verdict"] == "false" for r in runs.values()) else 0
     answers_path = args.data / "answers.json"
     if not answers_path.is_file():
         print(f"{answers_path}: not found (expected the foreign set's answer key)",

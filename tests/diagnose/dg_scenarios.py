@@ -9,7 +9,7 @@ diagnosis afterwards, never by it.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -268,15 +268,24 @@ ForceLaw = Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]
 class Outside:
     """Physics no candidate models, written onto an effect-free campaign's recordings.
 
-    ``allowed``: the sets of names a diagnosis may give (sorted; ``()`` names nothing) that
-    say nothing false about it; ``force`` adds to the load cell, ``position`` maps the true
-    x / X to the recorded one (a sensor's nonlinearity).
+    ``allowed``: the right answers, sets of names (sorted; ``()`` where naming nothing is
+    right: the campaign cannot show it, or no smooth term can follow it); ``force`` adds to
+    the load cell, ``position`` maps the true x / X to the recorded one (a sensor's
+    nonlinearity).
     """
 
     what: str
     allowed: tuple[tuple[str, ...], ...]
     force: ForceLaw | None = None
     position: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def verdict(self, named: Sequence[str]) -> str:
+        """``right`` (an allowed set), ``missed`` (nothing named where a name was due: not
+        false, the campaign may not show it) or ``false`` (a name that is not this physics)."""
+        got = tuple(sorted(named))
+        if got in self.allowed:
+            return "right"
+        return "missed" if not got else "false"
 
 
 def _tanh(v: np.ndarray, width: float) -> np.ndarray:

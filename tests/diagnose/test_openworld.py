@@ -179,3 +179,46 @@ def test_a_breakaway_friction_fading_with_speed_is_named_friction(
     rejected = {r["name"]: r["reasons"] for r in doc["rejected"]}
     # the general form is turned down for its size beyond the friction, not for its fit
     assert any(r.startswith("magnitude") for r in rejected["stroke_friction"])
+
+
+def test_a_ripple_no_smooth_term_follows_names_nothing(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """15 N periodic along the stroke (5 mm pitch): no candidate and no library term follows it.
+
+    Session 16: a 0.35 kg mass (3 N at the largest acceleration, dBIC -11) was named; the
+    three-noise magnitude rule now applies in the first round too.
+    """
+    ripple = OUTSIDE_FORMS["ripple"].force
+    assert ripple is not None
+    ident = _inject(null_data[0], tmp_path / "ident", ripple)
+    val = _inject(null_data[1], tmp_path / "val", ripple)
+    doc = _diagnose(ident, val, tmp_path / "ripple.json")
+    assert doc["effects"] == []
+    base = doc["baseline"]
+    assert isinstance(base, dict)
+    # it is there, and it repeats: the report says so
+    assert base["repeatable_force_error"] > 2.0 * base["non_repeatable_force_error"]
+    # the mass passes the information criterion and is turned down for its size
+    rejected = {r["name"]: r["reasons"] for r in doc["rejected"]}
+    assert any(r.startswith("magnitude: it changes") for r in rejected["inertia"])
+
+
+def test_a_friction_growing_along_the_stroke_is_still_named_stroke_friction(
+    null_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """30 N |x| / X: the variation along the stroke is many noises; the special-case rule
+    (a friction along the stroke within three noises of a friction is the friction) leaves
+    it alone."""
+    bearing = OUTSIDE_FORMS["V bearing"].force
+    assert bearing is not None
+    ident = _inject(null_data[0], tmp_path / "ident", bearing)
+    val = _inject(null_data[1], tmp_path / "val", bearing)
+    doc = _diagnose(ident, val, tmp_path / "bearing.json")
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert [e["name"] for e in effects] == ["stroke_friction"]
+    p = effects[0]["parameters"]
+    # growing towards both ends alike (no slope); the per-test Fc takes the mean
+    assert p["curvature_N_mm2"] > 0.0
+    assert abs(p["force_at_compression_end_N"] - p["force_at_rebound_end_N"]) < 2.0
