@@ -292,7 +292,8 @@ def _tanh(v: np.ndarray, width: float) -> np.ndarray:
     return np.asarray(np.tanh(v / width))
 
 
-# session 16: written before the method was changed, on effect-free seeds 821-822; 823 unseen
+# session 16: written before the method was changed; the changes were made on effect-free seeds
+# 821-823 (the ripple's false mass was seen on 823); 824-825 first run on the final code
 OUTSIDE_FORMS: dict[str, Outside] = {
     "orifice": Outside("turbulent orifice damping 400 N s^2/m^2 v|v|", (("unexplained",),),
                        force=lambda t, xn, v, cur: 400.0 * v * np.abs(v)),
