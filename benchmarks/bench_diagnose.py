@@ -46,6 +46,7 @@ import json
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -327,24 +328,24 @@ def main() -> int:
             doc["confusion"] = c
             print()
             print(table(c["rows"]))
-        if args.pairs:
-            print(f"pairs: seed {args.first_seed}, realistic magnitudes")
-            pr = pairs(args.first_seed, tmp)
-            doc["pairs"] = pr
-            print(f"  both named: {pr['both']} of {pr['of']}; one named and the other "
-                  f"reported as not separable from it: {pr['reported']}")
-        if args.other:
-            print(f"other magnitudes and forms: seed {args.first_seed}")
-            ot = other_forms(args.first_seed, tmp)
-            doc["other"] = ot
-            print(f"  named alone: {ot['alone']} of {ot['of']}; within the tolerance: "
-                  f"{ot['within_tolerance']} of {ot['of']}")
-        if args.outside:
-            print(f"physics outside the library: seed {args.first_seed}")
-            ou = outside(args.first_seed, tmp)
-            doc["outside"] = ou
-            print(f"  right {ou['right']}, missed {ou['missed']} (nothing named), false "
-                  f"{ou['false']} of {ou['of']}")
+        # the modes on --first-seed: (wanted, title, run, key, summary line)
+        modes: list[tuple[bool, str, Callable[[int, Path], dict[str, Any]], str,
+                          Callable[[dict[str, Any]], str]]] = [
+            (args.pairs, "pairs: seed {}, realistic magnitudes", pairs, "pairs",
+             lambda r: f"both named: {r['both']} of {r['of']}; one named and the other "
+                       f"reported as not separable from it: {r['reported']}"),
+            (args.other, "other magnitudes and forms: seed {}", other_forms, "other",
+             lambda r: f"named alone: {r['alone']} of {r['of']}; within the tolerance: "
+                       f"{r['within_tolerance']} of {r['of']}"),
+            (args.outside, "physics outside the library: seed {}", outside, "outside",
+             lambda r: f"right {r['right']}, missed {r['missed']} (nothing named), false "
+                       f"{r['false']} of {r['of']}"),
+        ]
+        for wanted_mode, title, run, key, summary in modes:
+            if wanted_mode:
+                print(title.format(args.first_seed))
+                doc[key] = run(args.first_seed, tmp)
+                print("  " + summary(doc[key]))
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=2, default=str) + "\n")
     if "pairs" in doc and doc["pairs"]["both"] + doc["pairs"]["reported"] < doc["pairs"]["of"]:

@@ -115,20 +115,32 @@ def refit(state: State, effects: dict[str, dict[str, float]],
     return State(state.cases, {k: dict(v) for k, v in effects.items()}, evals)
 
 
+def _evaluate(case: Case, effects: M.Effects, q: Array, idx: Array | None, iters: int,
+              restart: bool) -> M.Evaluation:
+    return M.evaluate(case, effects, q, idx, iters=iters, restart=restart)
+
+
 def _cost(case: Case, effects: M.Effects, q: Array, idx: Array | None, iters: int,
           restart: bool) -> float:
-    return M.evaluate(case, effects, q, idx, iters=iters, restart=restart).cost
+    return _evaluate(case, effects, q, idx, iters, restart).cost
+
+
+def null_state(state: State, new: State) -> State:
+    """``state``'s model with each test also refitted from ``new``'s per-test NVEP.
+
+    A candidate's refit may land a test's NVEP in a better basin than the current model's fit
+    found; that gain belongs to the current model, not to the candidate effect: per test the
+    lower-cost fit of the two is the null.
+    """
+    again = map_cases(_evaluate, state.cases, [(state.effects, e.q, None, 2, False)
+                                               for e in new.evals])
+    evals = [b if b.cost < a.cost else a for a, b in zip(state.evals, again, strict=True)]
+    return State(state.cases, state.effects, evals)
 
 
 def null_costs(state: State, new: State) -> Array:
-    """Per-test costs of ``state``'s model, also refitted from ``new``'s per-test NVEP.
-
-    A candidate's refit may land a test's NVEP in a better basin than the current model's fit
-    found; that gain belongs to the current model, not to the candidate effect.
-    """
-    again = map_cases(_cost, state.cases, [(state.effects, e.q, None, 2, False)
-                                           for e in new.evals])
-    return np.array([min(a, float(b)) for a, b in zip(state.costs, again, strict=True)])
+    """Per-test costs of :func:`null_state`."""
+    return null_state(state, new).costs
 
 
 def _baseline_one(case: Case) -> M.Evaluation:
@@ -264,7 +276,8 @@ def assess(
                 break
     # the null model refitted from the candidate's per-test NVEP too: a gain that only comes
     # from a better basin of the per-test fit (restarts) is the null model's, not the effect's
-    c0, c1 = null_costs(state, new), new.costs
+    null = null_state(state, new)
+    c0, c1 = null.costs, new.costs
     neff1 = new.neff()
     dbic = delta_bic(c0, c1, neff1, cand.k)
     ev: dict[str, Any] = {
@@ -281,7 +294,10 @@ def assess(
     if dbic < -BIC_MIN and not share >= MATERIAL_COST_SHARE:
         reasons.append(f"materiality: it removes {100 * share:.2f} % of the residual sum of "
                        f"squares (needs {100 * MATERIAL_COST_SHARE:g} %)")
-    change, noise = largest_change(state, new)
+    # against the null refitted from the candidate's fits too: a test whose NVEP fit jumped
+    # to a better basin changes its prediction however small the effect (a 0.05 kg mass beside
+    # a 2.5 ms delay moved one test's prediction by 50 noises, the other eight's by 2 or less)
+    change, noise = largest_change(null, new)
     ev["largest_change_N"] = {"change": change, "force_noise": noise}
     if not change >= MAGNITUDE_NOISES * noise:
         beside = f"beside {', '.join(state.effects)} " if state.effects else ""

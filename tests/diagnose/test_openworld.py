@@ -122,6 +122,15 @@ def test_a_force_outside_the_library_is_reported_as_unexplained(
     assert np.sqrt(np.mean((diff - want) ** 2)) < 0.2 * np.sqrt(np.mean(want**2))
 
 
+def _diagnose_outside(form: str, null: tuple[Path, Path], tmp: Path) -> dict[str, object]:
+    """The null recordings with the force ``OUTSIDE_FORMS[form]`` written on, diagnosed."""
+    force = OUTSIDE_FORMS[form].force
+    assert force is not None
+    ident = _inject(null[0], tmp / "ident", force)
+    val = _inject(null[1], tmp / "val", force)
+    return _diagnose(ident, val, tmp / "out.json")
+
+
 #: the damping of OUTSIDE_FORMS["taper"], growing towards the stroke ends (a tapered
 #: bypass): c (x / X)^2 v [N s/m]
 TAPER_NS_M = 300.0
@@ -136,11 +145,7 @@ def test_a_damping_growing_to_the_stroke_ends_is_unexplained_with_its_term(
     failed the bootstrap (interval wider than the estimate) and nothing was named; a term
     whose force stays within three force noises everywhere is no longer taken.
     """
-    taper = OUTSIDE_FORMS["taper"].force
-    assert taper is not None
-    ident = _inject(null_data[0], tmp_path / "ident", taper)
-    val = _inject(null_data[1], tmp_path / "val", taper)
-    doc = _diagnose(ident, val, tmp_path / "taper.json")
+    doc = _diagnose_outside("taper", null_data, tmp_path)
     effects = doc["effects"]
     assert isinstance(effects, list)
     assert [e["name"] for e in effects] == ["unexplained"]
@@ -166,11 +171,7 @@ def test_a_breakaway_friction_fading_with_speed_is_named_friction(
     Session 16: ``stroke_friction`` was named, its part beyond a constant friction a 5 N
     curvature along the stroke (within three force noises): the special case is the name.
     """
-    breakaway = OUTSIDE_FORMS["breakaway"].force
-    assert breakaway is not None
-    ident = _inject(null_data[0], tmp_path / "ident", breakaway)
-    val = _inject(null_data[1], tmp_path / "val", breakaway)
-    doc = _diagnose(ident, val, tmp_path / "stiction.json")
+    doc = _diagnose_outside("breakaway", null_data, tmp_path)
     effects = doc["effects"]
     assert isinstance(effects, list)
     assert [e["name"] for e in effects] == ["friction"]
@@ -189,11 +190,7 @@ def test_a_ripple_no_smooth_term_follows_names_nothing(
     Session 16: a 0.35 kg mass (3 N at the largest acceleration, dBIC -11) was named; the
     three-noise magnitude rule now applies in the first round too.
     """
-    ripple = OUTSIDE_FORMS["ripple"].force
-    assert ripple is not None
-    ident = _inject(null_data[0], tmp_path / "ident", ripple)
-    val = _inject(null_data[1], tmp_path / "val", ripple)
-    doc = _diagnose(ident, val, tmp_path / "ripple.json")
+    doc = _diagnose_outside("ripple", null_data, tmp_path)
     assert doc["effects"] == []
     base = doc["baseline"]
     assert isinstance(base, dict)
@@ -210,11 +207,7 @@ def test_a_friction_growing_along_the_stroke_is_still_named_stroke_friction(
     """30 N |x| / X: the variation along the stroke is many noises; the special-case rule
     (a friction along the stroke within three noises of a friction is the friction) leaves
     it alone."""
-    bearing = OUTSIDE_FORMS["V bearing"].force
-    assert bearing is not None
-    ident = _inject(null_data[0], tmp_path / "ident", bearing)
-    val = _inject(null_data[1], tmp_path / "val", bearing)
-    doc = _diagnose(ident, val, tmp_path / "bearing.json")
+    doc = _diagnose_outside("V bearing", null_data, tmp_path)
     effects = doc["effects"]
     assert isinstance(effects, list)
     assert [e["name"] for e in effects] == ["stroke_friction"]
