@@ -204,7 +204,7 @@ def test_spring_and_mass_at_one_frequency_are_not_identifiable(tmp_path: Path) -
     assert "one drive frequency" in blocked["inertia"]
 
 
-@pytest.mark.parametrize("seed", [701, 702])
+@pytest.mark.parametrize("seed", [701, 702, 826])
 def test_a_long_force_delay_is_named_alone_and_to_within_two_percent(
     tmp_path: Path, seed: int
 ) -> None:
@@ -214,7 +214,10 @@ def test_a_long_force_delay_is_named_alone_and_to_within_two_percent(
     # points were fitted from the baseline's per-test coordinates, where a high-current test
     # stopped 60x above its noise, and the grid's parabola was taken twice only. Then (seed
     # 701) a 5 N RMS reversal profile took up the delay's bias at the yield transitions (the
-    # least-squares optimum on every sample is 2.515 ms): reported, not named
+    # least-squares optimum on every sample is 2.515 ms): reported, not named. Seed 826
+    # (session 16, first run): a 0.05 kg mass beside the delay passed the three-noise rule
+    # because one test's NVEP fit jumped to a better basin with it (50 noises there, 2 or less
+    # elsewhere); the rule now compares with the null refitted from the candidate's fits
     sc = Scenario({"sensor_delay": {"delay_ms": 2.5}}, seed)
     rep = run(sc, tmp_path)
     found = {e["name"]: e["parameters"] for e in rep["effects"]}
