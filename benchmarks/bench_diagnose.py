@@ -250,8 +250,7 @@ def outside(seed: int, tmp: Path) -> dict[str, Any]:
         print(f"  {label:20s} named {', '.join(named) or '(none)':28s} {verdict.upper():7s}"
               f"  force error {100 * d.baseline['force_error']:.3f} -> "
               f"{100 * d.final['force_error']:.3f} %  {dt:5.1f} s", flush=True)
-    return {"runs": runs, "of": len(runs),
-            **{v: sum(r["verdict"] == v for r in runs) for v in ("right", "missed", "false")}}
+    return {"runs": runs, "of": len(runs), **S.tally([r["verdict"] for r in runs])}
 
 
 def table(rows: dict[str, dict[str, int]]) -> str:

@@ -117,7 +117,7 @@ def outside(null: Path, seed: int) -> dict[str, Any]:
                   f"{_pct(r['validation_force_error_after'])} %  repeatable "
                   f"{_pct(r['repeatable_force_error'])} / {_pct(r['non_repeatable_force_error'])}"
                   f" %  {r['time_s']:5.1f} s", flush=True)
-    n = {v: sum(r["verdict"] == v for r in runs.values()) for v in ("right", "missed", "false")}
+    n = S.tally([r["verdict"] for r in runs.values()])
     print(f"  right {n['right']}, missed {n['missed']} (nothing named), false {n['false']} of "
           f"{len(runs)}")
     return runs

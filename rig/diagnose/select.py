@@ -138,11 +138,6 @@ def null_state(state: State, new: State) -> State:
     return State(state.cases, state.effects, evals)
 
 
-def null_costs(state: State, new: State) -> Array:
-    """Per-test costs of :func:`null_state`."""
-    return null_state(state, new).costs
-
-
 def _baseline_one(case: Case) -> M.Evaluation:
     return M.evaluate(case, {}, case.q0)
 
@@ -337,7 +332,7 @@ def assess(
     val_ok: bool | None = None
     if validation is not None and validation.cases:
         val_state = refit(validation, effects)
-        g = delta_bic(null_costs(validation, val_state), val_state.costs, val_state.neff(), 0)
+        g = delta_bic(null_state(validation, val_state).costs, val_state.costs, val_state.neff(), 0)
         change = sum(float(np.sum((a.Fhat - b.Fhat) ** 2))
                      for a, b in zip(validation.evals, val_state.evals, strict=True))
         noise = sum(c.n * c.noise_n**2 for c in validation.cases)

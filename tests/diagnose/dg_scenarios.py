@@ -292,13 +292,24 @@ def _tanh(v: np.ndarray, width: float) -> np.ndarray:
     return np.asarray(np.tanh(v / width))
 
 
+#: the damping of OUTSIDE_FORMS["taper"], growing towards the stroke ends (a tapered bypass):
+#: c (x / X)^2 v [N s/m]
+TAPER_NS_M = 300.0
+VERDICTS = ("right", "missed", "false")
+
+
+def tally(verdicts: Sequence[str]) -> dict[str, int]:
+    """How many of each :meth:`Outside.verdict`."""
+    return {v: sum(x == v for x in verdicts) for v in VERDICTS}
+
+
 # session 16: written before the method was changed; the changes were made on effect-free seeds
 # 821-823 (the ripple's false mass was seen on 823); 824-825 first run on the final code
 OUTSIDE_FORMS: dict[str, Outside] = {
     "orifice": Outside("turbulent orifice damping 400 N s^2/m^2 v|v|", (("unexplained",),),
                        force=lambda t, xn, v, cur: 400.0 * v * np.abs(v)),
-    "taper": Outside("damping growing to the stroke ends 300 N s/m (x/X)^2 v",
-                     (("unexplained",),), force=lambda t, xn, v, cur: 300.0 * xn**2 * v),
+    "taper": Outside(f"damping growing to the stroke ends {TAPER_NS_M:g} N s/m (x/X)^2 v",
+                     (("unexplained",),), force=lambda t, xn, v, cur: TAPER_NS_M * xn**2 * v),
     "breakaway": Outside("40 N breakaway friction fading over 20 mm/s (Stribeck)",
                          (("friction",), ("reversal_travel",), ("unexplained",)),
                          force=lambda t, xn, v, cur: 40.0 * _tanh(v, 0.002)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dg_scenarios import OUTSIDE_FORMS, ForceLaw, Scenario, inject, record
+from dg_scenarios import OUTSIDE_FORMS, TAPER_NS_M, ForceLaw, Scenario, inject, record
 
 from rig.cli import main
 from rig.recording import read_recordings
@@ -129,11 +129,6 @@ def _diagnose_outside(form: str, null: tuple[Path, Path], tmp: Path) -> dict[str
     ident = _inject(null[0], tmp / "ident", force)
     val = _inject(null[1], tmp / "val", force)
     return _diagnose(ident, val, tmp / "out.json")
-
-
-#: the damping of OUTSIDE_FORMS["taper"], growing towards the stroke ends (a tapered
-#: bypass): c (x / X)^2 v [N s/m]
-TAPER_NS_M = 300.0
 
 
 def test_a_damping_growing_to_the_stroke_ends_is_unexplained_with_its_term(
