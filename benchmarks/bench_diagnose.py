@@ -36,7 +36,9 @@ nonlinearity, mains hum...) written onto the recordings of an effect-free campai
 cycles, so the residual's repeats show) on ``--first-seed``: what is named, against the sets of
 right answers (``unexplained``, or a named mechanism that is that physics, or nothing where the
 campaign cannot tell it): right, missed (nothing named where a name was due) or false (a name
-that is not that physics); exit 1 on a false one.
+that is not that physics); exit 1 on a false one. With ``--beside EFFECT`` the forces are written
+onto a campaign with that effect hidden instead: it must be named too (false otherwise), and the
+verdict is on the other names.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -228,9 +231,14 @@ def other_forms(seed: int, tmp: Path) -> dict[str, Any]:
             "within_tolerance": sum(r["within_tolerance"] for r in runs)}
 
 
-def outside(seed: int, tmp: Path) -> dict[str, Any]:
-    """Each force of ``OUTSIDE_FORMS`` on an effect-free campaign: right, missed or false?"""
-    sc = S.Scenario({}, seed, record_cycles=5)
+def outside(seed: int, tmp: Path, beside: str | None = None) -> dict[str, Any]:
+    """Each force of ``OUTSIDE_FORMS`` on an effect-free campaign: right, missed or false?
+
+    ``beside``: on a campaign with that effect hidden (realistic) instead; it must be named
+    too, and the verdict is on the other names.
+    """
+    sc = S.Scenario({beside: dict(S.ALL_MAGNITUDES[beside]["realistic"])} if beside else {},
+                    seed, record_cycles=5)
     null_i, null_v = S.record(sc, tmp / "null_ident"), S.record(sc, tmp / "null_val", True)
     runs = []
     for k, (label, form) in enumerate(S.OUTSIDE_FORMS.items()):
@@ -240,7 +248,7 @@ def outside(seed: int, tmp: Path) -> dict[str, Any]:
         d = diagnose(load_cases([ident]), load_cases([val]))
         dt = time.perf_counter() - t0
         named = sorted(e["name"] for e in d.effects)
-        verdict = form.verdict(named)
+        verdict = form.verdict(named, beside)
         desc = next((e.get("description", "") for e in d.effects
                      if e["name"] == "unexplained"), "")
         runs.append({"form": label, "what": form.what, "seed": seed, "named": named,
@@ -250,7 +258,8 @@ def outside(seed: int, tmp: Path) -> dict[str, Any]:
         print(f"  {label:20s} named {', '.join(named) or '(none)':28s} {verdict.upper():7s}"
               f"  force error {100 * d.baseline['force_error']:.3f} -> "
               f"{100 * d.final['force_error']:.3f} %  {dt:5.1f} s", flush=True)
-    return {"runs": runs, "of": len(runs), **S.tally([r["verdict"] for r in runs])}
+    return {"runs": runs, "of": len(runs), "beside": beside,
+            **S.tally([r["verdict"] for r in runs])}
 
 
 def table(rows: dict[str, dict[str, int]]) -> str:
@@ -284,6 +293,9 @@ def main() -> int:
     ap.add_argument("--outside", action="store_true",
                     help="also write each force of OUTSIDE_FORMS (physics outside the "
                          "library) onto an effect-free campaign of --first-seed")
+    ap.add_argument("--beside", metavar="EFFECT", choices=sorted(S.ALL_MAGNITUDES),
+                    help="with --outside: write the forces onto a campaign with this effect "
+                         "hidden (realistic) instead of an effect-free one")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")
@@ -336,7 +348,9 @@ def main() -> int:
             (args.other, "other magnitudes and forms: seed {}", other_forms, "other",
              lambda r: f"named alone: {r['alone']} of {r['of']}; within the tolerance: "
                        f"{r['within_tolerance']} of {r['of']}"),
-            (args.outside, "physics outside the library: seed {}", outside, "outside",
+            (args.outside, "physics outside the library: seed {}"
+             + (f", beside {args.beside}" if args.beside else ""),
+             partial(outside, beside=args.beside), "outside",
              lambda r: f"right {r['right']}, missed {r['missed']} (nothing named), false "
                        f"{r['false']} of {r['of']}"),
         ]

@@ -146,13 +146,14 @@ def diagnose(
         not_ident.append({"effect": openworld.NAME, "reason": (
             "not tried: " + ", ".join(sorted(masking)) + " could not be tried on these "
             "tests, and a term fitted to what is left could be that effect")})
-    elif steady and not sel.steps:  # no named effect: a term of the cycle, if it repeats
-        ow = openworld.try_unexplained(start, vstart, say, seed)
-        why = openworld.repeats(start.cases, start.residuals()) if ow is None else None
+    elif steady:  # what no named effect explains: a term of the cycle, if it repeats
+        s0, v0 = sel.states[-1], sel.validation_states[-1]
+        ow = openworld.try_unexplained(s0, v0, say, seed)
+        why = openworld.repeats(s0.cases, s0.residuals()) if ow is None else None
         if why:
             not_ident.append({"effect": openworld.NAME, "reason": why})
         if ow is not None and ow.accepted and ow.state is not None:
-            ow.evidence["where"] = where(start, ow.state)
+            ow.evidence["where"] = where(s0, ow.state)
             sel.steps.append(ow)
             sel.states.append(ow.state)
             sel.validation_states.append(ow.evidence.get("validation_state") or vstart)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from rig.analysis.reversal import profile_at
+from rig.diagnose.candidates import CANDIDATES
 from rig.diagnose.candidates.reversal import TRAVELS_M
 from sequences.campaign import Campaign
 from sim.config import SimConfig
@@ -279,11 +280,24 @@ class Outside:
     force: ForceLaw | None = None
     position: Callable[[np.ndarray], np.ndarray] | None = None
 
-    def verdict(self, named: Sequence[str]) -> str:
+    def verdict(self, named: Sequence[str], beside: str | None = None) -> str:
         """``right`` (an allowed set), ``missed`` (nothing named where a name was due: not
-        false, the campaign may not show it) or ``false`` (a name that is not this physics)."""
+        false, the campaign may not show it) or ``false`` (a name that is not this physics).
+
+        ``beside``: an effect hidden in the campaign too: the right answers are the allowed
+        sets with it added (or, where a set holds a candidate that contains it, such as a
+        friction along the stroke a constant one, that set alone); ``missed`` when it alone is
+        named.
+        """
         got = tuple(sorted(named))
-        if got in self.allowed:
+        right = set(self.allowed)
+        if beside is not None:
+            wider = {c.name for c in CANDIDATES if beside in c.generalizes}
+            right = {tuple(sorted({*a, beside})) for a in self.allowed} | {
+                a for a in self.allowed if wider & set(a)}
+            if got == (beside,):
+                return "right" if got in right else "missed"
+        if got in right:
             return "right"
         return "missed" if not got else "false"
 

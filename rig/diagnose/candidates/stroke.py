@@ -397,6 +397,8 @@ class EndStop(Candidate):
 
 STROKE_FRICTION_WIDTHS = (0.25e-3, 0.5e-3, 1.0e-3, 2.0e-3, 4.0e-3)
 STROKE_VARIATION_MIN = 10.0  # score gain over a constant friction needed to name the variation
+#: the slowest and the fastest tests' variations along the stroke agree within this factor
+STROKE_SPEED_RATIO = 2.0
 
 
 class StrokeFriction(Candidate):
@@ -460,6 +462,38 @@ class StrokeFriction(Candidate):
             return [f"no variation along the stroke: a constant friction scores {s0:.1f}, "
                     f"the varying one {full:.1f} (needs {STROKE_VARIATION_MIN:g} better); "
                     "that is `friction`"]
+        return self._speed_independence(prof, pt[0], cases, ev)
+
+    @staticmethod
+    def _speed_independence(prof: Profile, option: int, cases: Sequence[Case],
+                            ev: dict[str, Any]) -> list[str]:
+        """A friction does not depend on the speed.
+
+        On a sine a force of the speed is a force along the stroke too (``v^2 = w^2 (X^2 -
+        x^2)``: an orifice's ``v|v|`` is a friction falling towards the ends); a friction's
+        variation is the same in the slowest and the fastest third of the tests. Fitted on each
+        (the form held), the variation over the smallest test stroke must agree in sign and
+        within a factor of :data:`STROKE_SPEED_RATIO`. Not checked when the peak speeds span
+        less than that factor.
+        """
+        speed = np.array([c.vmax for c in cases])
+        if not len(speed) or not speed.max() > STROKE_SPEED_RATIO * speed.min():
+            return []
+        xs = np.linspace(-1.0, 1.0, 21) * min(abs(c.amplitude_m) for c in cases)
+        lo_cut, hi_cut = np.percentile(speed, [100 / 3, 200 / 3])
+        var: dict[str, Array] = {}
+        for name, w in (("low_speed", speed <= lo_cut), ("high_speed", speed >= hi_cut)):
+            p = prof.params(prof.estimate(w.astype(float), option=option))
+            var[name] = p.get("F1", 0.0) * xs + p.get("F2", 0.0) * xs * xs
+            var[name] = var[name] - var[name].mean()
+        a, b = (float(np.sqrt(np.mean(var[k] ** 2))) for k in ("low_speed", "high_speed"))
+        agree = float(var["low_speed"] @ var["high_speed"]) > 0.0
+        ev["speed_independence"] = {"low_speed_variation_N": a, "high_speed_variation_N": b}
+        if not (agree and a > 0 and 1 / STROKE_SPEED_RATIO <= b / a <= STROKE_SPEED_RATIO):
+            return [f"speed dependence: along the stroke the slowest tests want a friction "
+                    f"varying by {a:.3g} N RMS, the fastest {b:.3g} N"
+                    f"{'' if agree else ' of the other sign'}; a friction does not depend on "
+                    "the speed (a force along the stroke that grows with it is a damping)"]
         return []
 
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
