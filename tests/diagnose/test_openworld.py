@@ -210,3 +210,42 @@ def test_a_friction_growing_along_the_stroke_is_still_named_stroke_friction(
     # growing towards both ends alike (no slope); the per-test Fc takes the mean
     assert p["curvature_N_mm2"] > 0.0
     assert abs(p["force_at_compression_end_N"] - p["force_at_rebound_end_N"]) < 2.0
+
+
+@pytest.fixture(scope="module")
+def friction_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The same seed with a 30 N seal friction hidden (the table's realistic setting)."""
+    tmp = tmp_path_factory.mktemp("ow-friction")
+    sc = Scenario({"friction": {"force_N": 30.0}}, SEED, record_cycles=5)
+    return record(sc, tmp / "ident"), record(sc, tmp / "val", validation=True)
+
+
+def test_an_orifice_beside_a_friction_is_the_friction_and_an_unexplained_damping(
+    friction_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """``400 N s^2/m^2 v|v|`` on a campaign with a 30 N friction: ``friction`` + ``unexplained``.
+
+    On a sine ``v|v| = sgn(v) w^2 (X^2 - x^2)``: a friction falling towards the stroke ends, so
+    the friction along the stroke took the friction and the orifice together (session 16,
+    seed 831: ``stroke_friction`` + ``unexplained``; the open-world term was not tried beside
+    a named effect at all). A friction's variation is the same in the slowest and the fastest
+    tests; the orifice's grows nine times from 1 to 3 Hz.
+    """
+    doc = _diagnose_outside("orifice", friction_data, tmp_path)
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert sorted(e["name"] for e in effects) == ["friction", "unexplained"]
+    by = {e["name"]: e["parameters"] for e in effects}
+    assert 25.0 < by["friction"]["force_N"] < 36.0
+    # the damping law is the term's largest part: v|v| over the campaign's peak speed
+    terms = by["unexplained"]["terms_N"]
+    v_ref = by["unexplained"]["v_ref_mm_s"] * 1e-3
+    # (the campaign's column: one law for every test, not one scaled by each test's speed)
+    assert max(terms, key=lambda k: abs(terms[k])) == "@v|v|"
+    # within 25 % of 400 N s^2/m^2 (the per-test NVEP takes a part of it)
+    assert 0.75 * 400.0 < terms["@v|v|"] / v_ref**2 < 1.25 * 400.0
+    rejected = {r["name"]: r["reasons"] for r in doc["rejected"]}
+    assert any(r.startswith("speed dependence") for r in rejected["stroke_friction"])
+    base, final = doc["baseline"], doc["final"]
+    assert isinstance(base, dict) and isinstance(final, dict)
+    assert final["validation_force_error"] < 0.8 * base["validation_force_error"]
