@@ -1,8 +1,9 @@
 """Benchmark of ``rig diagnose``: timing on a 54-test campaign, and the confusion table.
 
     python benchmarks/bench_diagnose.py [--seeds 3] [--first-seed 101] [--skip-timing]
-                                        [--skip-table] [--effects A,B] [--pairs] [--other]
-                                        [--outside] [--json OUT]
+                                        [--skip-table] [--effects A,B] [--record-cycles 3]
+                                        [--pairs] [--other] [--outside [--beside EFFECT]]
+                                        [--json OUT]
 
 **Timing.** The paper's Table 1 campaign (54 tests, 0-1 A x 1-3 Hz, 5 recorded cycles, 2 kHz:
 ``sequences/identification.toml``) is simulated by ``rig sim record``'s code with a force-channel
@@ -18,6 +19,8 @@ the small campaigns of the tests (3 currents x 3 frequencies, 3 recorded cycles,
 steps for field lag, a reference run order for remanence; validation campaign 2 x 2 on another
 seed). Rows: the effect hidden; columns: the effects named (a run may name several or none).
 The seeds differ from the ones the method was developed on (1-13) and from the tests' (21-61).
+``--record-cycles 5`` records three analysed cycles per test instead of one, so the residual's
+repeats show and the open-world term is tried beside the named effect.
 
 **Pairs** (``--pairs``). Two effects hidden together at the realistic magnitude (``PAIRS``), on
 the seed ``--first-seed``: what is named, what is reported as not separable, and the found /
@@ -49,6 +52,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -135,10 +139,13 @@ def record_and_diagnose(sc: S.Scenario, work: Path) -> tuple[Any, float]:
     return d, time.perf_counter() - t0
 
 
-def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> dict[str, Any]:
+def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None,
+              record_cycles: int = 3) -> dict[str, Any]:
     """Hide each effect (two magnitudes, each seed) and count what the diagnosis names.
 
-    ``effects`` keeps only those rows (``none``: the effect-free campaigns).
+    ``effects`` keeps only those rows (``none``: the effect-free campaigns); ``record_cycles``
+    per test (3, one analysed: whether the residual repeats cannot be told, so the open-world
+    term is never tried; 5, three analysed: it is, beside the named effect).
     """
     rows: dict[str, dict[str, int]] = {}
     runs = []
@@ -148,10 +155,11 @@ def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None) -> 
             continue
         for mag in ("realistic", "weak"):
             for s in seeds:
-                scenarios.append((f"{e} ({mag})", S.single(e, mag, s)))
+                scenarios.append((f"{e} ({mag})", replace(S.single(e, mag, s),
+                                                         record_cycles=record_cycles)))
     null_seeds = [s + 500 for s in seeds] + [s + 600 for s in seeds]
     for s in null_seeds if effects is None or "none" in effects else []:
-        scenarios.append(("none", S.Scenario({}, s)))
+        scenarios.append(("none", S.Scenario({}, s, record_cycles=record_cycles)))
     for k, (row, sc) in enumerate(scenarios):
         d, dt = record_and_diagnose(sc, tmp / f"run{k}")
         named = [e["name"] for e in d.effects]
@@ -296,6 +304,9 @@ def main() -> int:
     ap.add_argument("--beside", metavar="EFFECT", choices=sorted(S.ALL_MAGNITUDES),
                     help="with --outside: write the forces onto a campaign with this effect "
                          "hidden (realistic) instead of an effect-free one")
+    ap.add_argument("--record-cycles", type=int, default=3, metavar="N",
+                    help="cycles recorded per test of the confusion table (default 3: one "
+                         "analysed; 5: three, so the open-world term is tried)")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")
@@ -335,7 +346,7 @@ def main() -> int:
                 print(f"--effects: unknown row(s) {', '.join(unknown)} (expected some of "
                       f"{', '.join([*S.ALL_MAGNITUDES, 'none'])})", file=sys.stderr)
                 return 2
-            c = confusion(seeds, tmp, wanted)
+            c = confusion(seeds, tmp, wanted, args.record_cycles)
             doc["confusion"] = c
             print()
             print(table(c["rows"]))

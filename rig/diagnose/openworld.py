@@ -148,6 +148,11 @@ class Unexplained(Candidate):
     name = NAME
     linear = True
     summary = "a force pattern the named effects do not describe"
+    #: the rod models (a series spring, a freeplay) are approximate just after each reversal
+    #: (the series stiffness comes out 1.35-1.81x at 1 kHz): a term fitted to what they leave
+    #: would take up their leftovers, and their kinematics diverge at some trial fits (the
+    #: freeplay's loose rod with no damping). Not tried beside them
+    confounded_by = ("compliance", "backlash")
 
     def __init__(self) -> None:
         self.terms: tuple[str, ...] | None = None

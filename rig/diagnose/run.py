@@ -146,6 +146,11 @@ def diagnose(
         not_ident.append({"effect": openworld.NAME, "reason": (
             "not tried: " + ", ".join(sorted(masking)) + " could not be tried on these "
             "tests, and a term fitted to what is left could be that effect")})
+    elif steady and (beside := [n for n in openworld.Unexplained.confounded_by
+                                if n in sel.states[-1].effects]):
+        not_ident.append({"effect": openworld.NAME, "reason": (
+            f"not tried beside {', '.join(beside)}: that model is approximate just after each "
+            "reversal, and a term fitted to what it leaves would take up its leftovers")})
     elif steady:  # what no named effect explains: a term of the cycle, if it repeats
         s0, v0 = sel.states[-1], sel.validation_states[-1]
         ow = openworld.try_unexplained(s0, v0, say, seed)

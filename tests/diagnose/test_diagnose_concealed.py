@@ -275,6 +275,9 @@ def test_a_mass_whose_fits_beside_a_freeplay_do_not_settle_is_reported(tmp_path:
     assert names == ["backlash"], (names, list(alike))
     assert alike["inertia"]["what"] == "not separable from backlash", alike
     assert "raises the summed squared error" in alike["inertia"]["reason"]
+    # the open-world term is not fitted to what the loose-rod model leaves (session 17: tried
+    # there, a trial fit with no damping sent the loose rod's kinematics to infinity)
+    assert alike["unexplained"]["reason"].startswith("not tried beside backlash"), alike
     rej = {r["name"]: r for r in rep["rejected"]}
     ev = rej["inertia"]["evidence"]
     assert ev["delta_bic"] < -100.0 and ev["residual_share_removed"] < 0.0
