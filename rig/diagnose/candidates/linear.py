@@ -255,8 +255,10 @@ class Friction(Candidate):
     def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
         """A seal friction does not depend on the current.
 
-        The lowest- and the highest-current third of the tests must each find it on their own
-        (a score below -10 on each), and within a factor of two of each other.
+        The lowest- and the highest-current third of the tests, each fitted on its own, must
+        find it within a factor of two of each other; when they do not, the reason given is
+        that one of them shows none (a score above -10) if so. (Until session 17 a score above
+        -10 in either rejected it even when the two agreed.)
         """
         cur = np.array([abs(c.current_a or 0.0) for c in cases])
         lo_cut, hi_cut = np.percentile(cur, [100 / 3, 200 / 3])
@@ -270,15 +272,18 @@ class Friction(Candidate):
         ev["current_independence"] = out
         a, b = out["low_current"]["force_N"], out["high_current"]["force_N"]
         weak = [k for k, v in out.items() if not v["score"] < -10.0]
+        if a > 0 and b > 0 and 0.5 <= b / a <= 2.0:
+            # the same friction in both, if not significant in one on its own: another force
+            # this model leaves there (a spring growing with the current) makes its residual
+            # correlated and its effective samples few (19-64 of 2500), not the friction absent
+            return []
         if weak:
             return [f"current dependence: the {' and '.join(k.replace('_', '-') for k in weak)} "
                     "tests on their own show no friction (score above -10); a seal friction "
                     "acts at every current"]
-        if not (a > 0 and b > 0 and 0.5 <= b / a <= 2.0):
-            return [f"current dependence: the friction found in the low-current tests "
-                    f"({a:.3g} N) and in the high-current tests ({b:.3g} N) differ by more than "
-                    "a factor of two; a seal friction does not depend on the current"]
-        return []
+        return [f"current dependence: the friction found in the low-current tests "
+                f"({a:.3g} N) and in the high-current tests ({b:.3g} N) differ by more than "
+                "a factor of two; a seal friction does not depend on the current"]
 
     def bound_problem(self, p: Mapping[str, float]) -> str | None:
         """Fs away from zero, and a smoothing sharper than the widest tried."""
