@@ -249,3 +249,25 @@ def test_an_orifice_beside_a_friction_is_the_friction_and_an_unexplained_damping
     base, final = doc["baseline"], doc["final"]
     assert isinstance(base, dict) and isinstance(final, dict)
     assert final["validation_force_error"] < 0.8 * base["validation_force_error"]
+
+
+def test_a_spring_growing_with_the_current_beside_a_friction_leaves_the_friction_named(
+    friction_data: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """``60 N I x / X`` on the campaign with a 30 N friction: ``friction`` + ``unexplained``.
+
+    Session 16 (seed 831): the friction was rejected because the high-current tests on their
+    own "show no friction" (the spring's residual, correlated from sample to sample, leaves
+    them 19-64 effective samples of about 2500), though they found 28 N against the
+    low-current tests' 24 N; the open-world term then carried the friction. The check now
+    rejects only estimates that disagree.
+    """
+    doc = _diagnose_outside("current spring", friction_data, tmp_path)
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert sorted(e["name"] for e in effects) == ["friction", "unexplained"]
+    by = {e["name"]: e["parameters"] for e in effects}
+    # the per-test yield force takes a part of a friction this sharp (0.77x on this seed)
+    assert 18.0 < by["friction"]["force_N"] < 36.0
+    # what the term carries grows with the current, as the spring does
+    assert all(k.endswith(" I") for k in by["unexplained"]["terms_N"])
