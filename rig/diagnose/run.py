@@ -149,8 +149,10 @@ def diagnose(
     elif steady and (beside := [n for n in openworld.Unexplained.confounded_by
                                 if n in sel.states[-1].effects]):
         not_ident.append({"effect": openworld.NAME, "reason": (
-            f"not tried beside {', '.join(beside)}: that model is approximate just after each "
-            "reversal, and a term fitted to what it leaves would take up its leftovers")})
+            f"not tried beside {' and '.join(beside)}: "
+            f"{'that model is' if len(beside) == 1 else 'those models are'} approximate just "
+            "after each reversal, and a term fitted to what is left would take up the "
+            "leftovers")})
     elif steady:  # what no named effect explains: a term of the cycle, if it repeats
         s0, v0 = sel.states[-1], sel.validation_states[-1]
         ow = openworld.try_unexplained(s0, v0, say, seed)
@@ -161,7 +163,7 @@ def diagnose(
             ow.evidence["where"] = where(s0, ow.state)
             sel.steps.append(ow)
             sel.states.append(ow.state)
-            sel.validation_states.append(ow.evidence.get("validation_state") or vstart)
+            sel.validation_states.append(ow.evidence.get("validation_state") or v0)
         elif ow is not None:
             sel.rejected[ow.name] = ow
     end = sel.states[-1]
