@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -122,6 +123,13 @@ def test_a_force_outside_the_library_is_reported_as_unexplained(
     assert np.sqrt(np.mean((diff - want) ** 2)) < 0.2 * np.sqrt(np.mean(want**2))
 
 
+def _validation_ratio(doc: dict[str, object]) -> float:
+    """The final validation force error over the baseline's."""
+    base, final = doc["baseline"], doc["final"]
+    assert isinstance(base, dict) and isinstance(final, dict)
+    return float(final["validation_force_error"]) / float(base["validation_force_error"])
+
+
 def _diagnose_outside(form: str, null: tuple[Path, Path], tmp: Path) -> dict[str, object]:
     """The null recordings with the force ``OUTSIDE_FORMS[form]`` written on, diagnosed."""
     force = OUTSIDE_FORMS[form].force
@@ -153,9 +161,7 @@ def test_a_damping_growing_to_the_stroke_ends_is_unexplained_with_its_term(
     assert all(abs(c) > noise for c in terms.values())
     assert "even in x and odd in v" in e["description"]
     assert "stroke ends" in e["description"]
-    base, final = doc["baseline"], doc["final"]
-    assert isinstance(base, dict) and isinstance(final, dict)
-    assert final["validation_force_error"] < 0.6 * base["validation_force_error"]
+    assert _validation_ratio(doc) < 0.6
 
 
 def test_a_breakaway_friction_fading_with_speed_is_named_friction(
@@ -220,6 +226,14 @@ def friction_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]
     return record(sc, tmp / "ident"), record(sc, tmp / "val", validation=True)
 
 
+def _named_beside_friction(doc: dict[str, object]) -> dict[str, dict[str, Any]]:
+    """The parameters by name, the names being ``friction`` and ``unexplained``."""
+    effects = doc["effects"]
+    assert isinstance(effects, list)
+    assert sorted(e["name"] for e in effects) == ["friction", "unexplained"]
+    return {e["name"]: e["parameters"] for e in effects}
+
+
 def test_an_orifice_beside_a_friction_is_the_friction_and_an_unexplained_damping(
     friction_data: tuple[Path, Path], tmp_path: Path
 ) -> None:
@@ -232,10 +246,7 @@ def test_an_orifice_beside_a_friction_is_the_friction_and_an_unexplained_damping
     tests; the orifice's grows nine times from 1 to 3 Hz.
     """
     doc = _diagnose_outside("orifice", friction_data, tmp_path)
-    effects = doc["effects"]
-    assert isinstance(effects, list)
-    assert sorted(e["name"] for e in effects) == ["friction", "unexplained"]
-    by = {e["name"]: e["parameters"] for e in effects}
+    by = _named_beside_friction(doc)
     assert 25.0 < by["friction"]["force_N"] < 36.0
     # the damping law is the term's largest part: v|v| over the campaign's peak speed
     terms = by["unexplained"]["terms_N"]
@@ -246,9 +257,7 @@ def test_an_orifice_beside_a_friction_is_the_friction_and_an_unexplained_damping
     assert 0.75 * 400.0 < terms["@v|v|"] / v_ref**2 < 1.25 * 400.0
     rejected = {r["name"]: r["reasons"] for r in doc["rejected"]}
     assert any(r.startswith("speed dependence") for r in rejected["stroke_friction"])
-    base, final = doc["baseline"], doc["final"]
-    assert isinstance(base, dict) and isinstance(final, dict)
-    assert final["validation_force_error"] < 0.8 * base["validation_force_error"]
+    assert _validation_ratio(doc) < 0.8
 
 
 def test_a_spring_growing_with_the_current_beside_a_friction_leaves_the_friction_named(
@@ -263,10 +272,7 @@ def test_a_spring_growing_with_the_current_beside_a_friction_leaves_the_friction
     rejects only estimates that disagree.
     """
     doc = _diagnose_outside("current spring", friction_data, tmp_path)
-    effects = doc["effects"]
-    assert isinstance(effects, list)
-    assert sorted(e["name"] for e in effects) == ["friction", "unexplained"]
-    by = {e["name"]: e["parameters"] for e in effects}
+    by = _named_beside_friction(doc)
     # the per-test yield force takes a part of a friction this sharp (0.77x on this seed)
     assert 18.0 < by["friction"]["force_N"] < 36.0
     # what the term carries grows with the current, as the spring does
