@@ -1,7 +1,7 @@
 """Benchmark of ``rig diagnose`` on a plant rig did not write (``../shared/data/foreign/``).
 
     python benchmarks/bench_diagnose_foreign.py [--data DIR] [--campaign NAME ...] [--json OUT]
-    python benchmarks/bench_diagnose_foreign.py --outside [--data DIR] [--json OUT]
+    python benchmarks/bench_diagnose_foreign.py --outside [--onto NAME] [--data DIR] [--json OUT]
 
 Each campaign of the foreign set (an independently written damper plant, one hidden effect per
 campaign or none; README.md and answers.json there) is diagnosed as a user would: the
@@ -21,7 +21,8 @@ status is 1 when any target is missed.
 physics no candidate models) is written onto the foreign null campaign's recordings (both
 folders), and what is named is scored right, missed (nothing named) or false (a name that is
 not that physics), as ``bench_diagnose.py --outside`` does on our own plant; exit 1 on a false
-one.
+one. ``--onto NAME``: onto that campaign instead (its hidden effect, from ``answers.json``, must
+be named too, as ``bench_diagnose.py --outside --beside``).
 """
 
 from __future__ import annotations
@@ -97,10 +98,15 @@ def _law_better(e: dict[str, Any]) -> bool:
     return False
 
 
-def outside(null: Path, seed: int) -> dict[str, Any]:
-    """Each force of ``OUTSIDE_FORMS`` on the null campaign: right, missed or false?"""
+def outside(null: Path, seed: int, beside: str | None = None) -> dict[str, Any]:
+    """Each force of ``OUTSIDE_FORMS`` on a campaign: right, missed or false?
+
+    ``null``: the campaign's folder (the effect-free one, or one with the effect ``beside``,
+    which must then be named too: ``Outside.verdict``).
+    """
     runs: dict[str, Any] = {}
-    print(f"physics outside the library, written onto {null}")
+    print(f"physics outside the library, written onto {null}"
+          + (f" (hidden there: {beside})" if beside else ""))
     with tempfile.TemporaryDirectory() as td:
         for k, (label, form) in enumerate(S.OUTSIDE_FORMS.items()):
             folder = Path(td) / f"out{k}"
@@ -108,7 +114,7 @@ def outside(null: Path, seed: int) -> dict[str, Any]:
             for sub in ("identification", "validation"):
                 S.inject(null / sub, folder / sub, form.force, form.position)
             r = run_campaign(folder, set(), seed)
-            r["verdict"] = form.verdict(r["named"])
+            r["verdict"] = form.verdict(r["named"], beside)
             r["what"] = form.what
             runs[label] = r
             print(f"  {label:20s} named {', '.join(r['named']) or '(none)':28s} "
@@ -137,13 +143,30 @@ def main() -> int:
     ap.add_argument("--json", metavar="OUT", help="write every figure as JSON")
     ap.add_argument("--outside", action="store_true",
                     help="write each force of OUTSIDE_FORMS onto the null campaign instead")
+    ap.add_argument("--onto", metavar="NAME", default="null",
+                    help="with --outside: onto this campaign (its one hidden effect must be "
+                         "named too; default: null)")
     args = ap.parse_args()
     if args.outside:
-        if not (args.data / "null" / "identification").is_dir():
-            print(f"{args.data / 'null' / 'identification'}: not found (expected the foreign "
-                  "set's effect-free campaign)", file=sys.stderr)
+        onto = args.data / args.onto
+        if not (onto / "identification").is_dir():
+            print(f"{onto / 'identification'}: not found (expected a campaign of the foreign "
+                  "set)", file=sys.stderr)
             return 2
-        runs = outside(args.data / "null", args.seed)
+        hidden: list[str] = []
+        if args.onto != "null":
+            answers_path = args.data / "answers.json"
+            try:
+                hidden = list(json.loads(answers_path.read_text())[args.onto]["effects"])
+            except (OSError, ValueError, KeyError, TypeError):
+                print(f"{answers_path}: no effects listed for campaign {args.onto!r}",
+                      file=sys.stderr)
+                return 2
+            if len(hidden) != 1:
+                print(f"{answers_path}: campaign {args.onto!r} hides {len(hidden)} effects "
+                      "(--onto takes a campaign with one)", file=sys.stderr)
+                return 2
+        runs = outside(onto, args.seed, hidden[0] if hidden else None)
         if args.json:
             Path(args.json).write_text(json.dumps(runs, indent=2, default=str) + "\n")
         return 1 if any(r["verdict"] == "false" for r in runs.values()) else 0
