@@ -19,8 +19,9 @@ the small campaigns of the tests (3 currents x 3 frequencies, 3 recorded cycles,
 steps for field lag, a reference run order for remanence; validation campaign 2 x 2 on another
 seed). Rows: the effect hidden; columns: the effects named (a run may name several or none).
 The seeds differ from the ones the method was developed on (1-13) and from the tests' (21-61).
-``--record-cycles 5`` records three analysed cycles per test instead of one, so the residual's
-repeats show and the open-world term is tried beside the named effect.
+``--record-cycles 5`` records (and analyses) five cycles per test instead of three: the residual's
+repeatable part, which gates the open-world term beside the named effect, is measured over more
+cycles.
 
 **Pairs** (``--pairs``). Two effects hidden together at the realistic magnitude (``PAIRS``), on
 the seed ``--first-seed``: what is named, what is reported as not separable, and the found /
@@ -144,8 +145,7 @@ def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None,
     """Hide each effect (two magnitudes, each seed) and count what the diagnosis names.
 
     ``effects`` keeps only those rows (``none``: the effect-free campaigns); ``record_cycles``
-    per test (3, one analysed: whether the residual repeats cannot be told, so the open-world
-    term is never tried; 5, three analysed: it is, beside the named effect).
+    per test (every recorded cycle is analysed).
     """
     rows: dict[str, dict[str, int]] = {}
     runs = []
@@ -305,8 +305,8 @@ def main() -> int:
                     help="with --outside: write the forces onto a campaign with this effect "
                          "hidden (realistic) instead of an effect-free one")
     ap.add_argument("--record-cycles", type=int, default=3, metavar="N",
-                    help="cycles recorded per test of the confusion table (default 3: one "
-                         "analysed; 5: three, so the open-world term is tried)")
+                    help="cycles recorded (and analysed) per test of the confusion table "
+                         "(default 3)")
     ap.add_argument("--effects", metavar="A,B",
                     help="confusion rows to run (effect names, 'none' for the effect-free "
                          "campaigns; default: every row)")

@@ -52,14 +52,20 @@ def cycle_split(case: Case, residual: Array) -> tuple[float, float] | None:
     return math.sqrt(rep2) / case.fmax, math.sqrt(s2) / case.fmax
 
 
-def noise_floor(cases: Sequence[Case], residuals: Sequence[Array]) -> dict[str, float | None]:
-    """Mean repeatable and non-repeatable force errors over the tests.
+def mean_split(cases: Sequence[Case], residuals: Sequence[Array]) -> tuple[float, float] | None:
+    """Mean (repeatable, non-repeatable) force error over the tests with two whole cycles.
 
-    None where no test has two whole cycles.
+    None where no test has two.
     """
     parts = [cycle_split(c, r) for c, r in zip(cases, residuals, strict=True)]
     ok = [p for p in parts if p is not None]
     if not ok:
-        return {"repeatable_force_error": None, "non_repeatable_force_error": None}
-    return {"repeatable_force_error": float(np.mean([p[0] for p in ok])),
-            "non_repeatable_force_error": float(np.mean([p[1] for p in ok]))}
+        return None
+    return float(np.mean([p[0] for p in ok])), float(np.mean([p[1] for p in ok]))
+
+
+def noise_floor(cases: Sequence[Case], residuals: Sequence[Array]) -> dict[str, float | None]:
+    """Mean repeatable and non-repeatable force errors over the tests (:func:`mean_split`)."""
+    rep = mean_split(cases, residuals)
+    return {"repeatable_force_error": None if rep is None else rep[0],
+            "non_repeatable_force_error": None if rep is None else rep[1]}

@@ -52,7 +52,7 @@ from rig.diagnose import model as M
 from rig.diagnose.candidates.base import Candidate, Param
 from rig.diagnose.candidates.fitting import linear_profile, quad_forms
 from rig.diagnose.cases import Case
-from rig.diagnose.floor import cycle_split
+from rig.diagnose.floor import mean_split
 from rig.diagnose.profile import Context, Profile, QuadProfile
 from rig.diagnose.select import MAGNITUDE_NOISES
 
@@ -102,17 +102,9 @@ def force(case: Case, params: Mapping[str, float], x: Array, v: Array, a: Array)
 M.EXTRA_FORCES[NAME] = force
 
 
-def _repeatable(cases: Sequence[Case], residuals: Sequence[Array]) -> tuple[float, float] | None:
-    parts = [cycle_split(c, r) for c, r in zip(cases, residuals, strict=True)]
-    ok = [p for p in parts if p is not None]
-    if not ok:
-        return None
-    return float(np.mean([p[0] for p in ok])), float(np.mean([p[1] for p in ok]))
-
-
 def repeats(cases: Sequence[Case], residuals: Sequence[Array]) -> str | None:
     """Why the residual is no case for a term of the cycle (None: it repeats)."""
-    rep = _repeatable(cases, residuals)
+    rep = mean_split(cases, residuals)
     if rep is None:
         return ("no test has two whole steady cycles: whether the residual repeats from "
                 "cycle to cycle cannot be told")
@@ -129,8 +121,8 @@ def repeatable_share(state0: Any, state1: Any, ev: dict[str, Any], least: float,
 
     The share is of the repeatable force error (``power`` 1) or of its square (2: energy).
     """
-    r0 = _repeatable(state0.cases, state0.residuals())
-    r1 = _repeatable(state1.cases, state1.residuals())
+    r0 = mean_split(state0.cases, state0.residuals())
+    r1 = mean_split(state1.cases, state1.residuals())
     if r0 is None or r1 is None:
         return []
     share = 1.0 - (r1[0] / r0[0]) ** power if r0[0] > 0 else 0.0
@@ -434,18 +426,18 @@ def describe(params: Mapping[str, float], cases: Sequence[Case]) -> str:
 
 
 def try_unexplained(state: Any, validation: Any, log: Callable[[str], None],
-                    seed: int = 0) -> Any:
+                    seed: int = 0) -> tuple[Any, str | None]:
     """Fit and weigh the open-world term on top of ``state`` (a :class:`select.State`).
 
-    Returns the :class:`select.Trial` (accepted or not) or None when it is blocked (the
-    residual does not repeat).
+    Returns the :class:`select.Trial` (accepted or not) and None, or None and why it is
+    blocked (the residual does not repeat).
     """
     from rig.diagnose import select as S
 
     why = repeats(state.cases, state.residuals())
     if why:
         log(f"  unexplained    blocked: {why}")
-        return None
+        return None, why
     ctx = S.context(state, log)
     cand = Unexplained()
     tr = S.assess(cand, ctx, state, validation, seed)
@@ -467,4 +459,4 @@ def try_unexplained(state: Any, validation: Any, log: Callable[[str], None],
     log(f"  unexplained    dBIC {tr.evidence['delta_bic']:10.1f}  terms "
         f"{', '.join(cand.terms or ()) or 'none'}  "
         f"{'accepted' if tr.accepted else 'rejected: ' + '; '.join(tr.reasons)}")
-    return tr
+    return tr, None

@@ -31,6 +31,7 @@ from rig.diagnose.select import (
     State,
     Trial,
     baseline,
+    confounded,
     distinct_frequencies,
     forward_select,
     refit,
@@ -146,17 +147,13 @@ def diagnose(
         not_ident.append({"effect": openworld.NAME, "reason": (
             "not tried: " + ", ".join(sorted(masking)) + " could not be tried on these "
             "tests, and a term fitted to what is left could be that effect")})
-    elif steady and (beside := [n for n in openworld.Unexplained.confounded_by
-                                if n in sel.states[-1].effects]):
+    elif steady and (beside := confounded(openworld.Unexplained(), sel.states[-1])):
         not_ident.append({"effect": openworld.NAME, "reason": (
-            f"not tried beside {' and '.join(beside)}: "
-            f"{'that model is' if len(beside) == 1 else 'those models are'} approximate just "
-            "after each reversal, and a term fitted to what is left would take up the "
-            "leftovers")})
+            f"not tried beside {beside}: its model is approximate just after each reversal, "
+            "and a term fitted to what is left would take up the leftovers")})
     elif steady:  # what no named effect explains: a term of the cycle, if it repeats
         s0, v0 = sel.states[-1], sel.validation_states[-1]
-        ow = openworld.try_unexplained(s0, v0, say, seed)
-        why = openworld.repeats(s0.cases, s0.residuals()) if ow is None else None
+        ow, why = openworld.try_unexplained(s0, v0, say, seed)
         if why:
             not_ident.append({"effect": openworld.NAME, "reason": why})
         if ow is not None and ow.accepted and ow.state is not None:

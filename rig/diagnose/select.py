@@ -491,7 +491,7 @@ def forward_select(
                     unsettled[t.name] = (t, tuple(state.effects))
         if not ok:
             break
-        for t, others in [(t, confounded(t, state)) for t in ok]:
+        for t, others in [(t, confounded(t.candidate, state)) for t in ok]:
             if not others:
                 continue
             # accepted on its own evidence, but beside an effect whose model leaves its
@@ -610,9 +610,9 @@ def _not_named(tr: Trial, others: str, why: str, ambiguities: list[dict[str, Any
     rejected[tr.name] = tr
 
 
-def confounded(tr: Trial, state: State) -> str:
-    """The accepted effects (comma-separated, '' if none) that confound ``tr``'s candidate."""
-    return ", ".join(n for n in tr.candidate.confounded_by if n in state.effects)
+def confounded(cand: Candidate, state: State) -> str:
+    """The accepted effects (comma-separated, '' if none) that confound ``cand``."""
+    return ", ".join(n for n in cand.confounded_by if n in state.effects)
 
 
 #: a candidate not named whose in-sample gain was at least this share of the chosen effect's,

@@ -295,11 +295,9 @@ class Outside:
             wider = {c.name for c in CANDIDATES if beside in c.generalizes}
             right = {tuple(sorted({*a, beside})) for a in self.allowed} | {
                 a for a in self.allowed if wider & set(a)}
-            if got == (beside,):
-                return "right" if got in right else "missed"
         if got in right:
             return "right"
-        return "missed" if not got else "false"
+        return "missed" if got in ((), (beside,)) else "false"
 
 
 def _tanh(v: np.ndarray, width: float) -> np.ndarray:

@@ -97,4 +97,4 @@ def test_a_friction_along_the_stroke_beside_the_freeplay_is_not_named() -> None:
     tr = assess(StrokeFriction(), context(bl.state, lambda s: None), bl.state, None, 0)
     assert tr.accepted, tr.reasons
     assert tr.params.get("F2", 0.0) < 0.0
-    assert confounded(tr, bl.state) == "backlash"
+    assert confounded(tr.candidate, bl.state) == "backlash"

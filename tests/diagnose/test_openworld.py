@@ -44,7 +44,7 @@ def _inject(src: Path, dst: Path, force: ForceLaw = _magnetic_pull) -> Path:
 @pytest.fixture(scope="module")
 def null_data(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     tmp = tmp_path_factory.mktemp("ow")
-    sc = Scenario({}, SEED, record_cycles=5)  # 3 analysed cycles: the residual's repeats
+    sc = Scenario({}, SEED, record_cycles=5)  # 5 analysed cycles: the residual's repeats
     return record(sc, tmp / "ident"), record(sc, tmp / "val", validation=True)
 
 
