@@ -39,10 +39,10 @@ figures are reported as measured).
 nonlinearity, mains hum...) written onto the recordings of an effect-free campaign (5 recorded
 cycles, so the residual's repeats show) on ``--first-seed``: what is named, against the sets of
 right answers (``unexplained``, or a named mechanism that is that physics, or nothing where the
-campaign cannot tell it): right, missed (nothing named where a name was due) or false (a name
+campaign cannot tell it): right, missed (fewer names than due, none false) or false (a name
 that is not that physics); exit 1 on a false one. With ``--beside EFFECT`` the forces are written
-onto a campaign with that effect hidden instead: it must be named too (false otherwise), and the
-verdict is on the other names.
+onto a campaign with that effect hidden instead: it must be named too (missed otherwise), and
+the verdict is on the other names.
 """
 
 from __future__ import annotations
@@ -362,7 +362,7 @@ def main() -> int:
             (args.outside, "physics outside the library: seed {}"
              + (f", beside {args.beside}" if args.beside else ""),
              partial(outside, beside=args.beside), "outside",
-             lambda r: f"right {r['right']}, missed {r['missed']} (nothing named), false "
+             lambda r: f"right {r['right']}, missed {r['missed']} (fewer names than due), false "
                        f"{r['false']} of {r['of']}"),
         ]
         for wanted_mode, title, run, key, summary in modes:

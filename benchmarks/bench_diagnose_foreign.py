@@ -2,6 +2,7 @@
 
     python benchmarks/bench_diagnose_foreign.py [--data DIR] [--campaign NAME ...] [--json OUT]
     python benchmarks/bench_diagnose_foreign.py --outside [--onto NAME] [--data DIR] [--json OUT]
+    python benchmarks/bench_diagnose_foreign.py --named [--campaign NAME ...] [--json OUT]
 
 Each campaign of the foreign set (an independently written damper plant, one hidden effect per
 campaign or none; README.md and answers.json there) is diagnosed as a user would: the
@@ -19,10 +20,20 @@ status is 1 when any target is missed.
 
 ``--outside``: instead, each force of ``OUTSIDE_FORMS`` (``tests/diagnose/dg_scenarios.py``:
 physics no candidate models) is written onto the foreign null campaign's recordings (both
-folders), and what is named is scored right, missed (nothing named) or false (a name that is
+folders), and what is named is scored right, missed (fewer names than due) or false (a name that is
 not that physics), as ``bench_diagnose.py --outside`` does on our own plant; exit 1 on a false
 one. ``--onto NAME``: onto that campaign instead (its hidden effect, from ``answers.json``, must
 be named too, as ``bench_diagnose.py --outside --beside``).
+
+``--named [--campaign NAME ...]``: pairs on the foreign plant: each force of ``NAMED_FORCES``
+(named physics written as a force: a seal friction, a tared gas spring, a moving mass, a rebound
+stop, a friction along the stroke, at magnitudes the foreign set does not use) onto each
+campaign; right when the campaign's hidden effect and the written one are named (or a candidate
+that contains both), missed when only one or nothing is (reported: the one missed is said to be
+not separable from one named), false otherwise; exit 1 on a false one. On the kinematic
+campaigns (delay, compliance, freeplay) the force is written at the damper's motion (from
+answers.json: a play operator of the gap, the drive's motion less the force over the series
+stiffness) and delayed with the force channel.
 """
 
 from __future__ import annotations
@@ -98,23 +109,39 @@ def _law_better(e: dict[str, Any]) -> bool:
     return False
 
 
-def outside(null: Path, seed: int, beside: str | None = None) -> dict[str, Any]:
-    """Each force of ``OUTSIDE_FORMS`` on a campaign: right, missed or false?
+def outside(null: Path, seed: int, beside: str | None = None,
+            forms: dict[str, S.Outside] | None = None,
+            plant: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Each force of ``forms`` (default ``OUTSIDE_FORMS``) on a campaign: right, missed or false?
 
     ``null``: the campaign's folder (the effect-free one, or one with the effect ``beside``,
-    which must then be named too: ``Outside.verdict``).
+    which must then be named too: ``Outside.verdict``). ``plant``: the hidden effect's
+    parameters (answers.json), so that the force is written where that plant's effect puts it
+    (at the damper's motion behind a series spring or a freeplay; delayed with the force
+    channel).
     """
+    damper, delay = None, 0.0
+    p = plant or {}
+    if beside == "compliance":
+        damper = S.series_spring(float(p["stiffness_N_m"]))
+    elif beside == "backlash":
+        damper = S.freeplay(float(p["gap_m"]))
+    elif beside == "sensor_delay":
+        delay = float(p["delay_s"])
     runs: dict[str, Any] = {}
-    print(f"physics outside the library, written onto {null}"
-          + (f" (hidden there: {beside})" if beside else ""))
+    forms = S.OUTSIDE_FORMS if forms is None else forms
+    print(("physics outside the library" if forms is S.OUTSIDE_FORMS else "named physics")
+          + f", written onto {null}" + (f" (hidden there: {beside})" if beside else ""))
     with tempfile.TemporaryDirectory() as td:
-        for k, (label, form) in enumerate(S.OUTSIDE_FORMS.items()):
+        for k, (label, form) in enumerate(forms.items()):
             folder = Path(td) / f"out{k}"
             folder.mkdir()
             for sub in ("identification", "validation"):
-                S.inject(null / sub, folder / sub, form.force, form.position)
+                S.inject(null / sub, folder / sub, form.force, form.position, damper, delay)
             r = run_campaign(folder, set(), seed)
             r["verdict"] = form.verdict(r["named"], beside)
+            if r["verdict"] == "missed" and _reported(r, {beside, *form.allowed[0]} - {None}):
+                r["verdict"] = "reported"
             r["what"] = form.what
             runs[label] = r
             print(f"  {label:20s} named {', '.join(r['named']) or '(none)':28s} "
@@ -124,9 +151,49 @@ def outside(null: Path, seed: int, beside: str | None = None) -> dict[str, Any]:
                   f"{_pct(r['repeatable_force_error'])} / {_pct(r['non_repeatable_force_error'])}"
                   f" %  {r['time_s']:5.1f} s", flush=True)
     n = S.tally([r["verdict"] for r in runs.values()])
-    print(f"  right {n['right']}, missed {n['missed']} (nothing named), false {n['false']} of "
-          f"{len(runs)}")
+    print(f"  right {n['right']}, missed {n['missed']} (fewer names than due), reported "
+          f"{n['reported']}, false {n['false']} of {len(runs)}")
     return runs
+
+
+def named_pairs(args: argparse.Namespace) -> int:
+    """``--named``: each force of ``NAMED_FORCES`` beside each campaign's hidden effect."""
+    answers_path = args.data / "answers.json"
+    try:
+        answers = json.loads(answers_path.read_text())
+    except (OSError, ValueError):
+        print(f"{answers_path}: not readable (expected the foreign set's answer key)",
+              file=sys.stderr)
+        return 2
+    names = args.campaign or list(answers)
+    unknown = [n for n in names if n not in answers]
+    if unknown:
+        print(f"{answers_path}: no campaign {', '.join(unknown)} (has {', '.join(answers)})",
+              file=sys.stderr)
+        return 2
+    results: dict[str, Any] = {}
+    for n in names:
+        hidden = list(answers[n]["effects"])
+        beside = hidden[0] if hidden else None
+        forms = {k: f for k, f in S.NAMED_FORCES.items() if k != beside}
+        results[n] = outside(args.data / n, args.seed, beside, forms,
+                             answers[n]["effects"].get(beside) if beside else None)
+    verdicts = [r["verdict"] for runs in results.values() for r in runs.values()]
+    n = S.tally(verdicts)
+    print(f"named physics beside the foreign campaigns: right {n['right']}, missed "
+          f"{n['missed']}, reported as not separable {n['reported']}, false {n['false']} of "
+          f"{len(verdicts)}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2, default=str) + "\n")
+    return 1 if n["false"] else 0
+
+
+def _reported(r: dict[str, Any], due: set[str]) -> bool:
+    """Every effect due and not named is reported as not separable from one that is."""
+    said = {n["effect"] for n in r["not_identifiable"]
+            if str(n.get("what", "")).startswith("not separable")}
+    missing = due - set(r["named"])
+    return bool(missing) and missing <= said
 
 
 def _pct(x: float | None) -> str:
@@ -146,7 +213,12 @@ def main() -> int:
     ap.add_argument("--onto", metavar="NAME", default="null",
                     help="with --outside: onto this campaign (its one hidden effect must be "
                          "named too; default: null)")
+    ap.add_argument("--named", action="store_true",
+                    help="write each force of NAMED_FORCES (named physics) onto every campaign "
+                         "of --campaign instead: pairs on a plant rig did not write")
     args = ap.parse_args()
+    if args.named:
+        return named_pairs(args)
     if args.outside:
         onto = args.data / args.onto
         if not (onto / "identification").is_dir():

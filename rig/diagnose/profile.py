@@ -155,6 +155,9 @@ class QuadProfile:
     lower: Array
     upper: Array
     fixed: dict[str, float] = field(default_factory=dict)
+    # linear effects already in the model re-adjusted with the candidate (the last entries of
+    # beta, g, H and the bounds): the joint profile of a mass beside a spring and vice versa
+    shift_keys: tuple[tuple[str, str], ...] = ()
 
     def costs_at(self, beta: Array, null: Array) -> Array:
         """Per-test costs at beta (the cost at beta = 0 plus the quadratic change, floored).
@@ -171,7 +174,7 @@ class QuadProfile:
         wt = w * neff / np.maximum(null, 1e-300)
         G = np.einsum("t,ti->i", wt, self.g)
         Hs = np.einsum("t,tij->ij", wt, self.H)
-        k = len(self.keys)
+        k = self.g.shape[1]  # the keys and the re-adjusted effects' shifts
         cands: list[Array] = []
         try:
             cands.append(np.linalg.solve(Hs + 1e-12 * np.trace(Hs) * np.eye(k), G))
@@ -204,8 +207,8 @@ class QuadProfile:
         return np.clip(best, self.lower, self.upper)
 
     def params(self, beta: Array) -> dict[str, float]:
-        """Effect parameters at beta."""
-        out = {k: float(b) for k, b in zip(self.keys, beta, strict=True)}
+        """Effect parameters at beta (without the re-adjusted effects' shift)."""
+        out = {k: float(b) for k, b in zip(self.keys, beta[:len(self.keys)], strict=True)}
         out.update(self.fixed)
         return out
 
@@ -273,9 +276,12 @@ class Profile:
         return opt.params(np.asarray(pt[1]))
 
     def shift(self, pt: Point) -> dict[tuple[str, str], float]:
-        """The change of the linear effects' parameters that goes with a grid point."""
+        """The change of the linear effects' parameters that goes with a point."""
         opt = self.options[pt[0]]
-        if not isinstance(opt, GridProfile) or pt[1][1] is None:
+        if isinstance(opt, QuadProfile):
+            beta = np.asarray(pt[1])[len(opt.keys):]
+            return {k: float(d) for k, d in zip(opt.shift_keys, beta, strict=True)}
+        if pt[1][1] is None:
             return {}
         return {k: float(d) for k, d in zip(opt.shift_keys, pt[1][1], strict=True)}
 

@@ -34,6 +34,7 @@ import numpy as np
 from rig.analysis.fitting import effective_samples
 from rig.diagnose import model as M
 from rig.diagnose.candidates import CANDIDATES, Candidate
+from rig.diagnose.candidates.linear import SPRING_MASS
 from rig.diagnose.cases import Case
 from rig.diagnose.locate import describe, locate
 from rig.diagnose.parallel import map_cases
@@ -235,6 +236,15 @@ def largest_change(state0: State, state1: State) -> tuple[float, float]:
     return best, noise
 
 
+def _shifted(ctx: Context, name: str, params: Mapping[str, float],
+             shift: Mapping[tuple[str, str], float]) -> dict[str, dict[str, float]]:
+    """The model's effects with ``name`` at ``params`` and the linear effects re-adjusted."""
+    effects = ctx.with_effect(name, params)
+    for (ename, key), d in shift.items():
+        effects[ename][key] = effects[ename].get(key, 0.0) + d
+    return effects
+
+
 def assess(
     cand: Candidate, ctx: Context, state: State, validation: State | None, seed: int = 0,
 ) -> Trial:
@@ -252,9 +262,7 @@ def assess(
                                "delta_bic_from": "profile", "option": option}
         reasons.append("information criterion: no point of the profile lowers the cost")
         return Trial(cand.name, cand, params, option, None, ev0, False, reasons, prof, pt)
-    effects = ctx.with_effect(cand.name, params)
-    for (ename, key), d in shift.items():  # the linear effects re-adjusted along the profile
-        effects[ename][key] = effects[ename].get(key, 0.0) + d
+    effects = _shifted(ctx, cand.name, params, shift)
     new = refit(state, effects, prof.q_start)
     if cand.linear:
         # the quadratic profile holds the NVEP shape parameters at the current model's values,
@@ -266,7 +274,9 @@ def assess(
             params1 = p1.params(pt1)
             change = _change(cand, params, params1)
             params, option, prof, pt = params1, p1.labels[pt1[0]], p1, pt1
-            new = refit(new, ctx.with_effect(cand.name, params), prof.q_start)
+            shift = prof.shift(pt)
+            effects = _shifted(ctx, cand.name, params, shift)
+            new = refit(new, effects, prof.q_start)
             if change < 0.01:
                 break
     # the null model refitted from the candidate's per-test NVEP too: a gain that only comes
@@ -447,6 +457,7 @@ def forward_select(
     small: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # failed the magnitude alone
     unsettled: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # gains, yet the error rises
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
+    paired = False  # the spring-mass pair tried (once)
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     nested |= {(g, c) for c, g in nested}  # either way round
     for _ in range(max_effects):
@@ -489,6 +500,27 @@ def forward_select(
                     small[t.name] = (t, tuple(state.effects))
                 if t.name not in unsettled and _unsettled(t):
                     unsettled[t.name] = (t, tuple(state.effects))
+        if not ok and not paired:
+            # two effects that lower the cost only together (SEEDED_PAIRS)
+            paired = True
+            ok = _pair(state, validation, {c.name: c for c in candidates}, blocked, rejected,
+                       seed, say)
+            if len(ok) == 2:
+                for t in ok:
+                    rejected.pop(t.name, None)
+                    assert t.state is not None
+                    t.evidence["where"] = where(state, t.state)
+                    steps.append(t)
+                    state = t.state
+                    states.append(state)
+                    validation = t.evidence.get("validation_state") or validation
+                    vstates.append(validation)
+                    say(f"accepted {t.name} ({t.option}) in a pair: "
+                        f"{t.candidate.report(t.params, state.cases)}")
+                state, validation = polish(steps, state, validation, say)
+                states[-1] = state
+                vstates[-1] = validation
+                continue
         if not ok:
             break
         for t, others in [(t, confounded(t.candidate, state)) for t in ok]:
@@ -566,6 +598,76 @@ def forward_select(
     ambiguities.extend(reported(unsettled, [t.name for t in steps],
                                 {a["effect"] for a in ambiguities}, _unsettled_reason))
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
+
+
+#: (an effect seeded at zero, a candidate profiled with it re-adjusting): pairs in which
+#: neither may lower the cost alone. A gas spring and a mass act in phase with x on a sine
+#: (``k - m w^2`` changes sign over the frequencies when they are alike). (Tried and not kept,
+#: session 18: a cavitation beside a gas spring seeded so; the joint floor is accepted, the
+#: spring beside it is not: its fits do not settle where the force is floored.)
+SEEDED_PAIRS = ((SPRING_MASS[0], SPRING_MASS[1]),)
+
+
+def _pair(state: State, validation: State | None, cands: Mapping[str, type[Candidate]],
+          blocked: Mapping[str, str], rejected: Mapping[str, Trial], seed: int,
+          say: Callable[[str], None]) -> list[Trial]:
+    """Two effects tried together (:data:`SEEDED_PAIRS`), then each beside the other.
+
+    The candidate is profiled beside its partner seeded at zero (a linear spring, which
+    re-adjusts with it: :func:`rig.diagnose.candidates.fitting.quad_forms` ``readjust``, or a
+    grid profile's shift forms). Where that joint fit is accepted, the partner is assessed
+    beside the candidate found, and the candidate again beside the partner found, each with the
+    other re-adjusting. Both accepted: both are named (the partner first); otherwise neither.
+    Tried only where the partner alone gained in sample and was rejected.
+    """
+    for partner, name in SEEDED_PAIRS:
+        if (partner not in cands or name not in cands or partner in state.effects
+                or name in state.effects or partner in blocked or name in blocked):
+            continue
+        alone = rejected.get(partner)
+        if alone is None or not alone.evidence.get("delta_bic", 0.0) < -BIC_MIN:
+            continue
+        found = _pair_of(state, validation, cands, partner, name, seed, say)
+        if found:
+            return found
+    return []
+
+
+def _pair_of(state: State, validation: State | None, cands: Mapping[str, type[Candidate]],
+             partner: str, name: str, seed: int, say: Callable[[str], None]) -> list[Trial]:
+    """:func:`_pair` for one pair."""
+    seed_eff = {**{k: dict(v) for k, v in state.effects.items()},
+                partner: {"k": 0.0, "k2": 0.0, "kappa": 0.0, "n": 1.4}}
+    s0 = State(state.cases, seed_eff, state.evals)  # the partner at zero: the same model
+
+    def tell(what: str, tr: Trial) -> None:
+        say(f"  pair: {what}: dBIC {tr.evidence['delta_bic']:.1f}, "
+            + ("accepted" if tr.accepted else "rejected: " + "; ".join(tr.reasons)))
+
+    joint = assess(cands[name](), context(s0, say), s0, validation, seed)
+    tell(f"{name} beside a {partner} re-adjusting", joint)
+    if not joint.accepted:
+        return []
+    s_one = refit(state, {**state.effects, name: dict(joint.params)})
+    tr_p = assess(cands[partner](), context(s_one, say), s_one, validation, seed)
+    tell(f"{partner} beside {name}", tr_p)
+    if not tr_p.accepted or tr_p.state is None:
+        return []
+    s_p = refit(state, {k: v for k, v in tr_p.state.effects.items() if k != name})
+    tr_n = assess(cands[name](), context(s_p, say), s_p, validation, seed)
+    tell(f"{name} beside {partner}", tr_n)
+    if not tr_n.accepted:
+        return []
+    note = ("named as a pair with {0}: alone neither is accepted; its evidence is beside "
+            "the {0}")
+    tr_p.evidence["pair"] = note.format(name)
+    tr_n.evidence["pair"] = note.format(partner)
+    tr_p.state = s_p
+    tr_p.params = dict(s_p.effects[partner])
+    tr_p.evidence["validation_state"] = (refit(validation, s_p.effects)
+                                         if validation is not None and validation.cases
+                                         else None)
+    return [tr_p, tr_n]
 
 
 def _simplest(best: Trial, ok: Sequence[Trial], rejected: dict[str, Trial],

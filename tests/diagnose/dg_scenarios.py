@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from rig.analysis.reversal import profile_at
 from rig.diagnose.candidates import CANDIDATES
@@ -281,13 +282,14 @@ class Outside:
     position: Callable[[np.ndarray], np.ndarray] | None = None
 
     def verdict(self, named: Sequence[str], beside: str | None = None) -> str:
-        """``right`` (an allowed set), ``missed`` (nothing named where a name was due: not
-        false, the campaign may not show it) or ``false`` (a name that is not this physics).
+        """``right`` (an allowed set), ``missed`` (fewer names than a right answer holds and
+        none it lacks: not false, the campaign may not show it) or ``false`` (a name that is
+        not this physics).
 
         ``beside``: an effect hidden in the campaign too: the right answers are the allowed
         sets with it added (or, where a set holds a candidate that contains it, such as a
-        friction along the stroke a constant one, that set alone); ``missed`` when it alone is
-        named.
+        friction along the stroke a constant one, that set alone); one of the two alone is
+        ``missed`` (before session 18: ``false`` unless it was the hidden one).
         """
         got = tuple(sorted(named))
         right = set(self.allowed)
@@ -297,7 +299,7 @@ class Outside:
                 a for a in self.allowed if wider & set(a)}
         if got in right:
             return "right"
-        return "missed" if got in ((), (beside,)) else "false"
+        return "missed" if any(set(got) < set(a) for a in right) else "false"
 
 
 def _tanh(v: np.ndarray, width: float) -> np.ndarray:
@@ -307,7 +309,7 @@ def _tanh(v: np.ndarray, width: float) -> np.ndarray:
 #: the damping of OUTSIDE_FORMS["taper"], growing towards the stroke ends (a tapered bypass):
 #: c (x / X)^2 v [N s/m]
 TAPER_NS_M = 300.0
-VERDICTS = ("right", "missed", "false")
+VERDICTS = ("right", "missed", "reported", "false")  # reported: missed, said not separable
 
 
 def tally(verdicts: Sequence[str]) -> dict[str, int]:
@@ -346,13 +348,87 @@ OUTSIDE_FORMS: dict[str, Outside] = {
 }
 
 
+#: the foreign campaigns' stroke (amplitude) [m], for forces written in metres
+FOREIGN_STROKE_M = 25.4e-3
+
+
+def _gas_spring(xn: np.ndarray, p0_pa: float, v0_m3: float, n: float) -> np.ndarray:
+    """A tared polytropic gas spring on a 12.7 mm rod: ``p0 A ((V0 / (V0 - A x))^n - 1)``."""
+    area = math.pi * 0.25 * 12.7e-3**2
+    return np.asarray(p0_pa * area * ((v0_m3 / (v0_m3 - area * xn * FOREIGN_STROKE_M)) ** n
+                                      - 1.0))
+
+
+def _stop(xn: np.ndarray, k_n_m: float, at: float, w: float) -> np.ndarray:
+    """A rebound stop from ``at`` of the stroke, ``k`` [N/m], smooth onset ``w`` of it."""
+    z = (-xn - at) / w
+    return np.asarray(-k_n_m * w * FOREIGN_STROKE_M * np.logaddexp(0.0, z))
+
+
+def series_spring(k_n_m: float) -> DamperMotion:
+    """The damper behind a series stiffness: ``x_d = x_a - F / k``, ``v_d = v_a - dF/dt / k``."""
+    def motion(t: np.ndarray, x: np.ndarray, v: np.ndarray,
+               F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dt = float(np.median(np.diff(t)))
+        w = max(5, round(0.008 / dt) | 1)
+        Fdot = savgol_filter(F, w, 3, deriv=1, delta=dt, mode="interp")
+        return x - F / k_n_m, v - Fdot / k_n_m
+    return motion
+
+
+def freeplay(gap_m: float) -> DamperMotion:
+    """The damper behind a freeplay: a play operator of half the gap (no motion in the gap)."""
+    def motion(t: np.ndarray, x: np.ndarray, v: np.ndarray,
+               F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = 0.5 * gap_m
+        xd = np.empty_like(x)
+        p = x[0]
+        for _ in range(2):  # periodic: the second pass starts from the first's end
+            for i, xi in enumerate(x):
+                p = min(max(p, xi - h), xi + h)
+                xd[i] = p
+        return xd, np.gradient(xd, t)
+    return motion
+
+
+# session 18: named physics written as forces onto another plant's campaigns (its own effect
+# hidden beside), at magnitudes and in forms the foreign set does not use; the answer is the
+# campaign's effect and this one (or a candidate containing both)
+NAMED_FORCES: dict[str, Outside] = {
+    "friction": Outside("seal friction 30 N, 2 mm/s", (("friction",),),
+                        force=lambda t, xn, v, cur: 30.0 * _tanh(v, 0.002)),
+    "accumulator": Outside("tared gas spring 30 bar, 20 cm^3, n 1.1", (("accumulator",),),
+                           force=lambda t, xn, v, cur: _gas_spring(xn, 30e5, 20e-6, 1.1)),
+    "inertia": Outside("moving mass 9 kg", (("inertia",),),
+                       force=lambda t, xn, v, cur: 9.0 * np.gradient(v, t)),
+    # every foreign test is at one stroke, where a stop is not told apart from other forces at
+    # the stroke reversals (EndStop.blocked): the open-world term, near the ends, is right too
+    "end_stop": Outside("rebound stop 60 N/mm from 90 % of the stroke, onset 2 %",
+                        (("end_stop",), ("unexplained",)),
+                        force=lambda t, xn, v, cur: _stop(xn, 60e3, 0.9, 0.02)),
+    "stroke_friction": Outside("seal friction (25 + 20 x/X) N, 1 mm/s", (("stroke_friction",),),
+                               force=lambda t, xn, v, cur: (25.0 + 20.0 * xn) * _tanh(v, 0.001)),
+}
+
+
+#: the damper's motion from the drive's (x about mid-stroke and v, fitted sinusoid) and the
+#: recorded force: (t, x, v, F) -> (x, v), for a force written into a plant whose effect moves
+#: the damper apart from the drive
+DamperMotion = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                        tuple[np.ndarray, np.ndarray]]
+
+
 def inject(src: Path, dst: Path, force: ForceLaw | None = None,
-           position: Callable[[np.ndarray], np.ndarray] | None = None) -> Path:
+           position: Callable[[np.ndarray], np.ndarray] | None = None,
+           damper: DamperMotion | None = None, force_delay_s: float = 0.0) -> Path:
     """Copy the recording CSVs of ``src`` into ``dst`` with ``force`` / ``position`` applied.
 
     x / X is the recorded position about the stroke's middle over the test amplitude; v the
     drive's velocity (the sinusoid at the test frequency fitted to the recorded x, so no
     sensor noise is differentiated), in m/s. The campaign index is copied as it is.
+    ``damper``: the force acts at the damper's motion instead (a series spring or a freeplay
+    between it and the drive); ``force_delay_s``: the force channel is that late (the force is
+    written as the delayed channel would record it).
     """
     dst.mkdir()
     for f in sorted(src.glob("*.csv")):
@@ -373,8 +449,15 @@ def inject(src: Path, dst: Path, force: ForceLaw | None = None,
         a, b, _c = np.linalg.lstsq(basis, x, rcond=None)[0]
         v = w * (a * np.cos(w * t) - b * np.sin(w * t))
         xn = (x - xmid) / X
+        if damper is not None:
+            xd, v = damper(t, a * np.sin(w * t) + b * np.cos(w * t), v,
+                           data[:, cols.index("F_N")])
+            xn = xd / X
         if force is not None:
-            data[:, cols.index("F_N")] += force(t, xn, v, float(meta["current_A"]))
+            added = force(t, xn, v, float(meta["current_A"]))
+            if force_delay_s:
+                added = np.interp(t - force_delay_s, t, added)
+            data[:, cols.index("F_N")] += added
         if position is not None:
             data[:, cols.index("x_mm")] = (xmid + X * position(xn)) * 1e3
         body = "\n".join(",".join(f"{q:.9g}" for q in row) for row in data)

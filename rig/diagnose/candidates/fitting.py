@@ -66,45 +66,67 @@ def fit_rows(vw: M.View) -> Array:
 def quad_forms(
     ctx: Context, regress: Regressor, keys: tuple[str, ...],
     lower: Array, upper: Array, fixed: dict[str, float] | None = None, shapes: bool = False,
+    readjust: tuple[str, ...] = (),
 ) -> QuadProfile:
     """Per-test quadratic forms of regressors with the NVEP linear columns projected out.
 
     ``shapes``: the NVEP's shape parameters (vy, eps_y, eps_c) projected out too, by their
     local derivative columns: the form is then the joint linearisation (a Gauss-Newton step
-    in the effect and the per-test NVEP together).
+    in the effect and the per-test NVEP together). ``readjust``: the effects of these names
+    already in the model re-adjust with the candidate (their shift's regressors appended:
+    :func:`shift_regressors`; the profile's ``shift_keys``).
     """
-    return quad_forms_many(ctx, [regress], keys, lower, upper, [fixed or {}], shapes)[0]
+    return quad_forms_many(ctx, [regress], keys, lower, upper, [fixed or {}], shapes,
+                           readjust)[0]
 
 
 def quad_forms_many(
     ctx: Context, regressors: Sequence[Regressor], keys: tuple[str, ...],
     lower: Array, upper: Array, fixed: Sequence[dict[str, float]], shapes: bool = False,
+    readjust: tuple[str, ...] = (),
 ) -> list[QuadProfile]:
     """:func:`_quad_forms` for several regressors of the same keys (one projection per test)."""
     k, m = len(keys), len(regressors)
+    partners = {e: ctx.effects[e] for e in readjust if e in ctx.effects}
     rows = map_cases(_quad_row, ctx.cases,
-                     [(q, ctx.effects, float(nf), tuple(regressors), k, shapes)
+                     [(q, ctx.effects, float(nf), tuple(regressors), k, shapes, partners)
                       for q, nf in zip(ctx.q, ctx.null_full, strict=True)])
     c0 = np.array([r[0] for r in rows])
-    g = np.stack([r[1] for r in rows], axis=1)  # (m, n, k)
-    H = np.stack([r[2] for r in rows], axis=1)  # (m, n, k, k)
-    return [QuadProfile(keys, c0.copy(), g[j], H[j], lower, upper, dict(fixed[j]))
+    g = np.stack([r[1] for r in rows], axis=1)  # (m, n, k + shifts)
+    H = np.stack([r[2] for r in rows], axis=1)  # (m, n, k + shifts, k + shifts)
+    skeys, slo, shi = rows[0][3] if rows else ((), [], [])
+    lo = np.concatenate([lower, slo]) if skeys else lower
+    hi = np.concatenate([upper, shi]) if skeys else upper
+    return [QuadProfile(keys, c0.copy(), g[j], H[j], lo, hi, dict(fixed[j]), tuple(skeys))
             for j in range(m)]
 
 
 def _quad_row(
     case: Case, q: Array, effects: M.Effects, null_full: float,
     regressors: Sequence[Regressor], k: int, shapes: bool = False,
-) -> tuple[float, Array, Array]:
-    """One test's null cost and, per regressor, Z'r and Z'Z with the NVEP columns projected out."""
+    partners: Mapping[str, Mapping[str, float]] | None = None,
+) -> tuple[float, Array, Array, tuple[tuple[tuple[str, str], ...], list[float], list[float]]]:
+    """One test's null cost and, per regressor, Z'r and Z'Z with the NVEP columns projected out.
+
+    With ``partners`` (linear effects in the model) their shift's regressors are appended to
+    every regressor's (returned: their keys and bounds).
+    """
     m = len(regressors)
-    g = np.zeros((m, k))
-    H = np.zeros((m, k, k))
     idx = np.arange(case.n)
     vw = M.view(case, effects, None, q)
+    skeys: list[tuple[str, str]] = []
+    scols: list[Array] = []
+    slo: list[float] = []
+    shi: list[float] = []
+    if partners:
+        skeys, scols, slo, shi = shift_regressors(partners, case, vw, q, idx)
+    shift = (tuple(skeys), slo, shi)
+    ks = k + len(skeys)
+    g = np.zeros((m, ks))
+    H = np.zeros((m, ks, ks))
     rows = fit_rows(vw)
     if rows.sum() < 12:
-        return null_full, g, H
+        return null_full, g, H, shift
     r_all = case.F - M.predict(case, vw, q)
     other = np.ones(len(vw.x), dtype=bool) if vw.pick is None else np.isin(
         np.arange(len(vw.x)), vw.pick)
@@ -116,12 +138,15 @@ def _quad_row(
     Q, _ = np.linalg.qr(A)
     yp = y - Q @ (Q.T @ y)
     c0 = float(yp @ yp) + float(r_all[other] @ r_all[other])
+    S = np.column_stack(scols)[rows] if scols else None
     for j, regress in enumerate(regressors):
         Z = regress(case, vw, q, idx)[rows]
+        if S is not None:
+            Z = np.column_stack([Z, S])
         Zp = Z - Q @ (Q.T @ Z)
         g[j] = Zp.T @ yp
         H[j] = Zp.T @ Zp
-    return c0, g, H
+    return c0, g, H, shift
 
 
 LINEAR_EFFECTS = ("accumulator", "inertia", "friction", "thermal_drift", "asymmetry", "end_stop",

@@ -52,6 +52,13 @@ def heating_column(case: Case, vw: M.View, q: Array, idx: Array) -> Array:
     return (-on_view(case, vw, case.heat, idx) * visc)[:, None]
 
 
+#: a moving mass and a gas spring both act in phase with x on a sine (-m w^2 x against k x):
+#: at several frequencies they separate only when fitted together, so each is profiled with
+#: the other (when in the model) re-adjusted, and :func:`rig.diagnose.select.forward_select`
+#: tries them as a pair when neither is accepted alone
+SPRING_MASS = ("accumulator", "inertia")
+
+
 class Inertia(Candidate):
     """Moving mass between the load cell and the piston: ``F += m a``."""
 
@@ -71,8 +78,9 @@ class Inertia(Candidate):
         return None
 
     def profile(self, ctx: Context) -> Profile:
-        """Exact quadratic profile in m."""
-        qp = quad_forms(ctx, acceleration_column, ("m",), np.array([0.0]), np.array([50.0]))
+        """Exact quadratic profile in m (a gas spring in the model re-adjusted with it)."""
+        qp = quad_forms(ctx, acceleration_column, ("m",), np.array([0.0]), np.array([50.0]),
+                        readjust=SPRING_MASS)
         return linear_profile(ctx, [qp], ["mass"])
 
 
@@ -155,7 +163,8 @@ class Accumulator(Candidate):
     def _options(ctx: Context, pts: Sequence[tuple[float, float]]) -> list[QuadProfile]:
         regs: list[Regressor] = [partial(gas_column, kappa=kp, n=nn) for nn, kp in pts]
         return quad_forms_many(ctx, regs, ("k",), np.array([0.0]), np.array([1.0e6]),
-                                [{"kappa": kp, "n": nn, "k2": 0.0} for nn, kp in pts])
+                                [{"kappa": kp, "n": nn, "k2": 0.0} for nn, kp in pts],
+                                readjust=SPRING_MASS)
 
     def checks(self, prof: Profile, cases: Sequence[Case], ev: dict[str, Any]) -> list[str]:
         """Whether the polytropic index is told apart (reported, never a reason to reject)."""
