@@ -180,7 +180,7 @@ def confusion(seeds: list[int], tmp: Path, effects: list[str] | None = None,
 PAIRS = (("accumulator", "sensor_delay"), ("friction", "thermal_drift"),
          ("compliance", "sensor_delay"), ("asymmetry", "friction"), ("backlash", "inertia"),
          ("cavitation", "remanence"), ("stroke_friction", "accumulator"),
-         ("field_lag", "compliance"))
+         ("field_lag", "compliance"), ("accumulator", "inertia"))  # the last: session 18
 
 
 def pairs(seed: int, tmp: Path) -> dict[str, Any]:

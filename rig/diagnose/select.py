@@ -618,14 +618,14 @@ def _pair(state: State, validation: State | None, cands: Mapping[str, type[Candi
     grid profile's shift forms). Where that joint fit is accepted, the partner is assessed
     beside the candidate found, and the candidate again beside the partner found, each with the
     other re-adjusting. Both accepted: both are named (the partner first); otherwise neither.
-    Tried only where the partner alone gained in sample and was rejected.
+    Tried only where one of the two alone gained in sample and was rejected.
     """
     for partner, name in SEEDED_PAIRS:
         if (partner not in cands or name not in cands or partner in state.effects
                 or name in state.effects or partner in blocked or name in blocked):
             continue
-        alone = rejected.get(partner)
-        if alone is None or not alone.evidence.get("delta_bic", 0.0) < -BIC_MIN:
+        if not any(t is not None and t.evidence.get("delta_bic", 0.0) < -BIC_MIN
+                   for t in (rejected.get(partner), rejected.get(name))):
             continue
         found = _pair_of(state, validation, cands, partner, name, seed, say)
         if found:
