@@ -158,19 +158,10 @@ def outside(null: Path, seed: int, beside: str | None = None,
 
 def named_pairs(args: argparse.Namespace) -> int:
     """``--named``: each force of ``NAMED_FORCES`` beside each campaign's hidden effect."""
-    answers_path = args.data / "answers.json"
-    try:
-        answers = json.loads(answers_path.read_text())
-    except (OSError, ValueError):
-        print(f"{answers_path}: not readable (expected the foreign set's answer key)",
-              file=sys.stderr)
+    key = _answers(args)
+    if key is None:
         return 2
-    names = args.campaign or list(answers)
-    unknown = [n for n in names if n not in answers]
-    if unknown:
-        print(f"{answers_path}: no campaign {', '.join(unknown)} (has {', '.join(answers)})",
-              file=sys.stderr)
-        return 2
+    answers, names = key
     results: dict[str, Any] = {}
     for n in names:
         hidden = list(answers[n]["effects"])
@@ -186,6 +177,24 @@ def named_pairs(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=str) + "\n")
     return 1 if n["false"] else 0
+
+
+def _answers(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]] | None:
+    """The answer key and the campaigns asked for (None: the error is printed)."""
+    answers_path = args.data / "answers.json"
+    try:
+        answers = json.loads(answers_path.read_text())
+    except (OSError, ValueError):
+        print(f"{answers_path}: not readable (expected the foreign set's answer key)",
+              file=sys.stderr)
+        return None
+    names = args.campaign or list(answers)
+    unknown = [n for n in names if n not in answers]
+    if unknown:
+        print(f"{answers_path}: no campaign {', '.join(unknown)} (has {', '.join(answers)})",
+              file=sys.stderr)
+        return None
+    return answers, names
 
 
 def _reported(r: dict[str, Any], due: set[str]) -> bool:
@@ -242,18 +251,10 @@ def main() -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(runs, indent=2, default=str) + "\n")
         return 1 if any(r["verdict"] == "false" for r in runs.values()) else 0
-    answers_path = args.data / "answers.json"
-    if not answers_path.is_file():
-        print(f"{answers_path}: not found (expected the foreign set's answer key)",
-              file=sys.stderr)
+    key = _answers(args)
+    if key is None:
         return 2
-    answers = json.loads(answers_path.read_text())
-    names = args.campaign or list(answers)
-    unknown = [n for n in names if n not in answers]
-    if unknown:
-        print(f"{answers_path}: no campaign {', '.join(unknown)} (has {', '.join(answers)})",
-              file=sys.stderr)
-        return 2
+    answers, names = key
     results: dict[str, Any] = {}
     print(f"foreign set {args.data}: {len(names)} campaigns, identification + --validate")
     print(f"{'campaign':14s} {'named':28s} {'true':16s} exact false missed "
