@@ -458,6 +458,20 @@ def forward_select(
     unsettled: dict[str, tuple[Trial, tuple[str, ...]]] = {}  # gains, yet the error rises
     rounds: list[dict[str, float]] = []  # every round's in-sample gains (dBIC) by candidate
     paired = False  # the spring-mass pair tried (once)
+
+    def _step(t: Trial, state: State, validation: State | None,
+              how: str = "") -> tuple[State, State | None]:
+        """Name ``t``: the model after it, and the validation tests' refit under it."""
+        rejected.pop(t.name, None)
+        assert t.state is not None
+        t.evidence["where"] = where(state, t.state)
+        steps.append(t)
+        states.append(t.state)
+        validation = t.evidence.get("validation_state") or validation
+        vstates.append(validation)
+        say(f"accepted {t.name} ({t.option}){how}: {t.candidate.report(t.params, t.state.cases)}")
+        return t.state, validation
+
     nested = {(c.name, g) for c in candidates for g in c.generalizes}
     nested |= {(g, c) for c, g in nested}  # either way round
     for _ in range(max_effects):
@@ -501,22 +515,13 @@ def forward_select(
                 if t.name not in unsettled and _unsettled(t):
                     unsettled[t.name] = (t, tuple(state.effects))
         if not ok and not paired:
-            # two effects that lower the cost only together (SEEDED_PAIRS)
+            # a spring and a mass that lower the cost only together (_pair)
             paired = True
             ok = _pair(state, validation, {c.name: c for c in candidates}, blocked, rejected,
                        seed, say)
             if len(ok) == 2:
                 for t in ok:
-                    rejected.pop(t.name, None)
-                    assert t.state is not None
-                    t.evidence["where"] = where(state, t.state)
-                    steps.append(t)
-                    state = t.state
-                    states.append(state)
-                    validation = t.evidence.get("validation_state") or validation
-                    vstates.append(validation)
-                    say(f"accepted {t.name} ({t.option}) in a pair: "
-                        f"{t.candidate.report(t.params, state.cases)}")
+                    state, validation = _step(t, state, validation, " in a pair")
                 state, validation = polish(steps, state, validation, say)
                 states[-1] = state
                 vstates[-1] = validation
@@ -562,9 +567,6 @@ def forward_select(
             say(f"  {best.name} not named: {u.name} gains {du / db:.1f} times as much and "
                 "is unstable")
             break
-        rejected.pop(best.name, None)
-        assert best.state is not None
-        best.evidence["where"] = where(state, best.state)
         scores = best.evidence.get("option_scores")
         if best.name == "sensor_delay" and scores:
             vals = sorted(scores.values())
@@ -575,13 +577,7 @@ def forward_select(
                                f"(scores {', '.join(f'{k} {v:.1f}' for k, v in scores.items())}"
                                f"); at these frequencies both are a phase lag"),
                 })
-        steps.append(best)
-        state = best.state
-        states.append(state)
-        validation = best.evidence.get("validation_state") or validation
-        vstates.append(validation)
-        rep = best.candidate.report(best.params, state.cases)
-        say(f"accepted {best.name} ({best.option}): {rep}")
+        state, validation = _step(best, state, validation)
         if len(steps) >= 2:
             # the effects accepted before re-fitted beside this one before the next round: a
             # form chosen while another effect's structure was in the residual (a friction
@@ -600,74 +596,60 @@ def forward_select(
     return Selection(steps, states, vstates, rejected, blocked, ambiguities)
 
 
-#: (an effect seeded at zero, a candidate profiled with it re-adjusting): pairs in which
-#: neither may lower the cost alone. A gas spring and a mass act in phase with x on a sine
-#: (``k - m w^2`` changes sign over the frequencies when they are alike). (Tried and not kept,
-#: session 18: a cavitation beside a gas spring seeded so; the joint floor is accepted, the
-#: spring beside it is not: its fits do not settle where the force is floored.)
-SEEDED_PAIRS = ((SPRING_MASS[0], SPRING_MASS[1]),)
-
-
 def _pair(state: State, validation: State | None, cands: Mapping[str, type[Candidate]],
           blocked: Mapping[str, str], rejected: Mapping[str, Trial], seed: int,
           say: Callable[[str], None]) -> list[Trial]:
-    """Two effects tried together (:data:`SEEDED_PAIRS`), then each beside the other.
+    """A gas spring and a moving mass (:data:`SPRING_MASS`) together, then each beside the other.
 
-    The candidate is profiled beside its partner seeded at zero (a linear spring, which
-    re-adjusts with it: :func:`rig.diagnose.candidates.fitting.quad_forms` ``readjust``, or a
-    grid profile's shift forms). Where that joint fit is accepted, the partner is assessed
-    beside the candidate found, and the candidate again beside the partner found, each with the
-    other re-adjusting. Both accepted: both are named (the partner first); otherwise neither.
-    Tried only where one of the two alone gained in sample and was rejected.
+    On a sine both act in phase with x: ``k - m w^2`` changes sign over the frequencies when
+    they are alike, and neither may lower the cost alone. The mass is profiled beside a linear
+    spring seeded at zero, which re-adjusts with it (``quad_forms(..., readjust=...)``). Where
+    that joint fit is accepted, the spring is assessed beside the mass found, and the mass again
+    beside the spring found, each with the other re-adjusting. Both accepted: both are named
+    (the spring first); otherwise neither. Tried only where one of the two alone gained in
+    sample and was rejected. (Tried and not kept, session 18: a cavitation beside a spring
+    seeded so; the joint floor is accepted, the spring beside it is not.)
     """
-    for partner, name in SEEDED_PAIRS:
-        if (partner not in cands or name not in cands or partner in state.effects
-                or name in state.effects or partner in blocked or name in blocked):
-            continue
-        if not any(t is not None and t.evidence.get("delta_bic", 0.0) < -BIC_MIN
-                   for t in (rejected.get(partner), rejected.get(name))):
-            continue
-        found = _pair_of(state, validation, cands, partner, name, seed, say)
-        if found:
-            return found
-    return []
-
-
-def _pair_of(state: State, validation: State | None, cands: Mapping[str, type[Candidate]],
-             partner: str, name: str, seed: int, say: Callable[[str], None]) -> list[Trial]:
-    """:func:`_pair` for one pair."""
+    spring, mass = SPRING_MASS
+    if (spring not in cands or mass not in cands or {spring, mass} & set(state.effects)
+            or {spring, mass} & set(blocked)):
+        return []
+    if not any(t is not None and t.evidence.get("delta_bic", 0.0) < -BIC_MIN
+               for t in (rejected.get(spring), rejected.get(mass))):
+        return []
     seed_eff = {**{k: dict(v) for k, v in state.effects.items()},
-                partner: {"k": 0.0, "k2": 0.0, "kappa": 0.0, "n": 1.4}}
-    s0 = State(state.cases, seed_eff, state.evals)  # the partner at zero: the same model
+                spring: {"k": 0.0, "k2": 0.0, "kappa": 0.0, "n": 1.4}}
+    s0 = State(state.cases, seed_eff, state.evals)  # the spring at zero: the same model
 
     def tell(what: str, tr: Trial) -> None:
         say(f"  pair: {what}: dBIC {tr.evidence['delta_bic']:.1f}, "
             + ("accepted" if tr.accepted else "rejected: " + "; ".join(tr.reasons)))
 
-    joint = assess(cands[name](), context(s0, say), s0, validation, seed)
-    tell(f"{name} beside a {partner} re-adjusting", joint)
+    joint = assess(cands[mass](), context(s0, say), s0, validation, seed)
+    tell(f"{mass} beside a {spring} re-adjusting", joint)
     if not joint.accepted:
         return []
-    s_one = refit(state, {**state.effects, name: dict(joint.params)})
-    tr_p = assess(cands[partner](), context(s_one, say), s_one, validation, seed)
-    tell(f"{partner} beside {name}", tr_p)
-    if not tr_p.accepted or tr_p.state is None:
+    s_mass = refit(state, {**state.effects, mass: dict(joint.params)})
+    tr_s = assess(cands[spring](), context(s_mass, say), s_mass, validation, seed)
+    tell(f"{spring} beside {mass}", tr_s)
+    if not tr_s.accepted or tr_s.state is None:
         return []
-    s_p = refit(state, {k: v for k, v in tr_p.state.effects.items() if k != name})
-    tr_n = assess(cands[name](), context(s_p, say), s_p, validation, seed)
-    tell(f"{name} beside {partner}", tr_n)
-    if not tr_n.accepted:
+    s_spring = refit(state, {k: v for k, v in tr_s.state.effects.items() if k != mass})
+    tr_m = assess(cands[mass](), context(s_spring, say), s_spring, validation, seed)
+    tell(f"{mass} beside {spring}", tr_m)
+    if not tr_m.accepted:
         return []
     note = ("named as a pair with {0}: alone neither is accepted; its evidence is beside "
             "the {0}")
-    tr_p.evidence["pair"] = note.format(name)
-    tr_n.evidence["pair"] = note.format(partner)
-    tr_p.state = s_p
-    tr_p.params = dict(s_p.effects[partner])
-    tr_p.evidence["validation_state"] = (refit(validation, s_p.effects)
+    tr_s.evidence["pair"] = note.format(mass)
+    tr_m.evidence["pair"] = note.format(spring)
+    # the spring's step is the model with the spring alone (its trial's state held both)
+    tr_s.state = s_spring
+    tr_s.params = dict(s_spring.effects[spring])
+    tr_s.evidence["validation_state"] = (refit(validation, s_spring.effects)
                                          if validation is not None and validation.cases
                                          else None)
-    return [tr_p, tr_n]
+    return [tr_s, tr_m]
 
 
 def _simplest(best: Trial, ok: Sequence[Trial], rejected: dict[str, Trial],
