@@ -14,6 +14,17 @@ Array = np.ndarray
 
 
 @njit(cache=True)
+def tanh(z: float) -> float:  # pragma: no cover - compiled
+    """``tanh`` from one ``exp``: within 4e-16 of the library's everywhere, three times faster.
+
+    Absolute, not relative, accuracy (near zero the relative error grows), which is what a
+    force ``Fc tanh(v / w)`` needs; ``exp`` overflowing to inf gives exactly 1. The NVEP fits
+    evaluate two per sample, which made the library's ``tanh`` most of their time.
+    """
+    return 1.0 - 2.0 / (np.exp(2.0 * z) + 1.0)
+
+
+@njit(cache=True)
 def spd_solve(A: Array, b: Array) -> tuple[Array, bool]:  # pragma: no cover - compiled
     """Solve A x = b for a small symmetric positive (semi)definite A by Cholesky.
 
@@ -383,12 +394,12 @@ def nvep_projected(
         G = np.zeros((p, p))
         b = np.zeros(p)
         for i in range(N):
-            svi = 0.5 * (1.0 + np.tanh((abs(v[i]) - vy) / (4.0 * ey)))
+            svi = 0.5 * (1.0 + tanh((abs(v[i]) - vy) / (4.0 * ey)))
             sve = 1.0 - svi
             col[0] = sve * x[i]
             col[1] = sve * v[i]
             col[2] = svi * v[i]
-            col[3] = np.tanh(v[i] / (4.0 * ec))
+            col[3] = tanh(v[i] / (4.0 * ec))
             col[4] = 1.0
             for a in range(p):
                 b[a] += col[a] * F[i]
@@ -419,11 +430,11 @@ def _nvep_normal(
     cost = 0.0
     for i in range(x.shape[0]):
         gi = (abs(v[i]) - vy) / (4.0 * ey)
-        T = np.tanh(gi)
+        T = tanh(gi)
         svi = 0.5 * (1.0 + T)
         sve = 1.0 - svi
         dS = 0.5 * (1.0 - T * T)
-        Sc = np.tanh(v[i] / (4.0 * ec))
+        Sc = tanh(v[i] / (4.0 * ec))
         fve = Kve * x[i] + Cve * v[i]
         diff = Cvi * v[i] - fve
         r = F[i] - (sve * fve + svi * Cvi * v[i] + Sc * Fc + F0)
@@ -453,9 +464,9 @@ def _nvep_cost(x: Array, v: Array, F: Array, q: Array, offset: bool) -> float:
     F0 = q[7] if offset else 0.0
     cost = 0.0
     for i in range(x.shape[0]):
-        svi = 0.5 * (1.0 + np.tanh((abs(v[i]) - vy) / (4.0 * ey)))
+        svi = 0.5 * (1.0 + tanh((abs(v[i]) - vy) / (4.0 * ey)))
         r = F[i] - ((1.0 - svi) * (Kve * x[i] + Cve * v[i]) + svi * Cvi * v[i]
-                    + np.tanh(v[i] / (4.0 * ec)) * Fc + F0)
+                    + tanh(v[i] / (4.0 * ec)) * Fc + F0)
         cost += r * r
     return cost
 
@@ -524,3 +535,40 @@ def nvep_lm(
             converged = True
             break
     return q, cost, nfev, converged
+
+
+@njit(cache=True)
+def nvep_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:  # pragma: no cover
+    """The NVEP force's viscous (Cve, Cvi) and yield (Kve, Fc) parts at q, sample by sample.
+
+    The diagnosis evaluates them some twenty thousand times per campaign; as numpy array
+    expressions each costs a dozen passes and temporaries over the test.
+    """
+    n = x.shape[0]
+    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
+    vy, wy, wc = np.exp(q[4]), 4.0 * np.exp(q[5]), 4.0 * np.exp(q[6])
+    visc = np.empty(n)
+    yld = np.empty(n)
+    for i in range(n):
+        svi = 0.5 * (1.0 + tanh((abs(v[i]) - vy) / wy))
+        sve = 1.0 - svi
+        visc[i] = (sve * Cve + svi * Cvi) * v[i]
+        yld[i] = sve * Kve * x[i] + Fc * tanh(v[i] / wc)
+    return visc, yld
+
+
+@njit(cache=True)
+def nvep_columns(q: Array, x: Array, v: Array) -> Array:  # pragma: no cover - compiled
+    """The NVEP's linear columns (Kve, Cve, Cvi, Fc, offset) at q's shape parameters."""
+    n = x.shape[0]
+    vy, wy, wc = np.exp(q[4]), 4.0 * np.exp(q[5]), 4.0 * np.exp(q[6])
+    A = np.empty((n, 5))
+    for i in range(n):
+        svi = 0.5 * (1.0 + tanh((abs(v[i]) - vy) / wy))
+        sve = 1.0 - svi
+        A[i, 0] = sve * x[i]
+        A[i, 1] = sve * v[i]
+        A[i, 2] = svi * v[i]
+        A[i, 3] = tanh(v[i] / wc)
+        A[i, 4] = 1.0
+    return A

@@ -78,6 +78,7 @@ class Case:
     mean_temperature_c: float | None = None  # over the steady window, when recorded
     _harm: tuple[Array, Array, Array] | None = field(default=None, repr=False)
     _rev: tuple[Array, Array] | None = field(default=None, repr=False)
+    _kin: tuple[float, Array, Array, Array] | None = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -102,7 +103,15 @@ class Case:
         Uses the cached harmonic matrices: ``cos k w (t - d)`` expands into the cached
         ``cos k w t`` and ``sin k w t`` columns, so a shift costs two matrix-vector products.
         """
+        if self._kin is None or self._kin[0] != shift_s:
+            # every sample at this shift, kept: the candidates beside a delay in the model ask
+            # for the same shift thousands of times, on one part of the test or another
+            self._kin = (shift_s, *self._kinematics(shift_s))
         sel = slice(None) if idx is None else idx
+        _d, x, v, acc = self._kin
+        return x[sel].copy(), v[sel].copy(), acc[sel].copy()  # the caller's to change
+
+    def _kinematics(self, shift_s: float) -> tuple[Array, Array, Array]:
         if self._harm is None:
             k = np.arange(1, (len(self.coef) - 2) // 2 + 1)
             ph = np.outer(self.t, k * self.omega)
@@ -113,11 +122,9 @@ class Case:
         cd, sd = np.cos(kw * shift_s), np.sin(kw * shift_s)
         al = a * cd - b * sd  # x(t - d) = sum al_k cos(k w t) + be_k sin(k w t)
         be = a * sd + b * cd
-        Cs, Ss = C[sel], S[sel]
-        t = self.t[sel]
-        x = Cs @ al + Ss @ be + self.coef[1] * (t - shift_s - self.t_mid)
-        v = Cs @ (kw * be) - Ss @ (kw * al) + self.coef[1]
-        acc = -(Cs @ (kw * kw * al) + Ss @ (kw * kw * be))
+        x = C @ al + S @ be + self.coef[1] * (self.t - shift_s - self.t_mid)
+        v = C @ (kw * be) - S @ (kw * al) + self.coef[1]
+        acc = -(C @ (kw * kw * al) + S @ (kw * kw * be))
         return x, v, acc
 
     @property

@@ -122,11 +122,7 @@ def softmin(a: Array, cap: float | Array, s: float) -> Array:
 
 def nvep_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:
     """Viscous (Cve, Cvi) and yield (Kve, Fc) parts of the NVEP force at coordinates q."""
-    Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
-    vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
-    svi = 0.5 * (1.0 + np.tanh((np.abs(v) - vy) / (4.0 * ey)))
-    sve = 1.0 - svi
-    return (sve * Cve + svi * Cvi) * v, sve * Kve * x + Fc * np.tanh(v / (4.0 * ec))
+    return kernels.nvep_parts(np.asarray(q, dtype=float), x, v)
 
 
 def asymmetry_parts(q: Array, x: Array, v: Array) -> tuple[Array, Array]:
@@ -167,10 +163,7 @@ def stroke_friction_force(eff: Effects, x: Array, v: Array) -> Array:
 
 def nvep_columns(q: Array, x: Array, v: Array) -> Array:
     """The linear NVEP columns (Kve, Cve, Cvi, Fc, offset) at the shape parameters of q."""
-    vy, ey, ec = math.exp(q[4]), math.exp(q[5]), math.exp(q[6])
-    svi = 0.5 * (1.0 + np.tanh((np.abs(v) - vy) / (4.0 * ey)))
-    sve = 1.0 - svi
-    return np.column_stack([sve * x, sve * v, svi * v, np.tanh(v / (4.0 * ec)), np.ones_like(v)])
+    return kernels.nvep_columns(np.asarray(q, dtype=float), x, v)
 
 
 def nvep_shape_columns(q: Array, x: Array, v: Array, step: float = 1e-4) -> Array:
