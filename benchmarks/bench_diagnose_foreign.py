@@ -2,7 +2,7 @@
 
     python benchmarks/bench_diagnose_foreign.py [--data DIR] [--campaign NAME ...] [--json OUT]
     python benchmarks/bench_diagnose_foreign.py --outside [--onto NAME] [--data DIR] [--json OUT]
-    python benchmarks/bench_diagnose_foreign.py --named [--campaign NAME ...] [--json OUT]
+    python benchmarks/bench_diagnose_foreign.py --named [--campaign NAME ...] [--force NAME ...]
 
 Each campaign of the foreign set (an independently written damper plant, one hidden effect per
 campaign or none; README.md and answers.json there) is diagnosed as a user would: the
@@ -166,7 +166,8 @@ def named_pairs(args: argparse.Namespace) -> int:
     for n in names:
         hidden = list(answers[n]["effects"])
         beside = hidden[0] if hidden else None
-        forms = {k: f for k, f in S.NAMED_FORCES.items() if k != beside}
+        forms = {k: f for k, f in S.NAMED_FORCES.items()
+                 if k != beside and (not args.force or k in args.force)}
         results[n] = outside(args.data / n, args.seed, beside, forms,
                              answers[n]["effects"].get(beside) if beside else None)
     verdicts = [r["verdict"] for runs in results.values() for r in runs.values()]
@@ -222,6 +223,8 @@ def main() -> int:
     ap.add_argument("--onto", metavar="NAME", default="null",
                     help="with --outside: onto this campaign (its one hidden effect must be "
                          "named too; default: null)")
+    ap.add_argument("--force", nargs="+", metavar="NAME", choices=list(S.NAMED_FORCES),
+                    help="with --named: only these forces of NAMED_FORCES")
     ap.add_argument("--named", action="store_true",
                     help="write each force of NAMED_FORCES (named physics) onto every campaign "
                          "of --campaign instead: pairs on a plant rig did not write")
