@@ -417,56 +417,63 @@ def nvep_projected(
 
 @njit(cache=True)
 def _nvep_normal(
-    x: Array, v: Array, F: Array, q: Array, offset: bool
+    x: Array, v: Array, F: Array, q: Array, offset: bool, Ty: Array, Tc: Array
 ) -> tuple[float, Array, Array]:  # pragma: no cover - compiled
-    """Cost, J'J and J'r of NVEP at q = (Kve, Cve, Cvi, Fc, ln vy, ln ey, ln ec[, F0])."""
+    """Cost, J'J and J'r of NVEP at q = (Kve, Cve, Cvi, Fc, ln vy, ln ey, ln ec[, F0]).
+
+    ``Ty``, ``Tc``: the two tanh of every sample at q, as :func:`_nvep_cost` left them. The
+    Jacobian's rows are written out and J'J, J'r taken by BLAS: accumulating the 36 products
+    per sample in a loop cost a third more.
+    """
     p = 8 if offset else 7
     Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
     vy, ey, ec = np.exp(q[4]), np.exp(q[5]), np.exp(q[6])
     F0 = q[7] if offset else 0.0
-    A = np.zeros((p, p))
-    g = np.zeros(p)
-    col = np.zeros(8)
+    n = x.shape[0]
+    J = np.empty((n, p))
+    res = np.empty(n)
     cost = 0.0
-    for i in range(x.shape[0]):
+    for i in range(n):
         gi = (abs(v[i]) - vy) / (4.0 * ey)
-        T = tanh(gi)
+        T = Ty[i]
         svi = 0.5 * (1.0 + T)
         sve = 1.0 - svi
         dS = 0.5 * (1.0 - T * T)
-        Sc = tanh(v[i] / (4.0 * ec))
+        Sc = Tc[i]
         fve = Kve * x[i] + Cve * v[i]
         diff = Cvi * v[i] - fve
         r = F[i] - (sve * fve + svi * Cvi * v[i] + Sc * Fc + F0)
+        res[i] = r
         cost += r * r
-        col[0] = sve * x[i]
-        col[1] = sve * v[i]
-        col[2] = svi * v[i]
-        col[3] = Sc
-        col[4] = diff * dS * (-vy / (4.0 * ey))
-        col[5] = diff * dS * (-gi)
-        col[6] = Fc * (1.0 - Sc * Sc) * (-v[i] / (4.0 * ec))
-        col[7] = 1.0
-        for a in range(p):
-            g[a] += col[a] * r
-            for c in range(a, p):
-                A[a, c] += col[a] * col[c]
-    for a in range(p):
-        for c in range(a):
-            A[a, c] = A[c, a]
-    return cost, A, g
+        J[i, 0] = sve * x[i]
+        J[i, 1] = sve * v[i]
+        J[i, 2] = svi * v[i]
+        J[i, 3] = Sc
+        J[i, 4] = diff * dS * (-vy / (4.0 * ey))
+        J[i, 5] = diff * dS * (-gi)
+        J[i, 6] = Fc * (1.0 - Sc * Sc) * (-v[i] / (4.0 * ec))
+        if offset:
+            J[i, 7] = 1.0
+    return cost, J.T @ J, J.T @ res
 
 
 @njit(cache=True)
-def _nvep_cost(x: Array, v: Array, F: Array, q: Array, offset: bool) -> float:
+def _nvep_cost(
+    x: Array, v: Array, F: Array, q: Array, offset: bool, Ty: Array, Tc: Array
+) -> float:  # pragma: no cover - compiled
+    """The NVEP cost at q; every sample's two tanh are left in ``Ty``, ``Tc``."""
     Kve, Cve, Cvi, Fc = q[0], q[1], q[2], q[3]
     vy, ey, ec = np.exp(q[4]), np.exp(q[5]), np.exp(q[6])
     F0 = q[7] if offset else 0.0
     cost = 0.0
     for i in range(x.shape[0]):
-        svi = 0.5 * (1.0 + tanh((abs(v[i]) - vy) / (4.0 * ey)))
+        T = tanh((abs(v[i]) - vy) / (4.0 * ey))
+        Sc = tanh(v[i] / (4.0 * ec))
+        Ty[i] = T
+        Tc[i] = Sc
+        svi = 0.5 * (1.0 + T)
         r = F[i] - ((1.0 - svi) * (Kve * x[i] + Cve * v[i]) + svi * Cvi * v[i]
-                    + tanh(v[i] / (4.0 * ec)) * Fc + F0)
+                    + Sc * Fc + F0)
         cost += r * r
     return cost
 
@@ -478,7 +485,11 @@ def nvep_lm(
 ) -> tuple[Array, float, int, bool]:  # pragma: no cover - compiled
     """Projected Levenberg-Marquardt on the NVEP cost within box bounds."""
     q = np.minimum(np.maximum(q0, lower), upper)
-    cost, A, g = _nvep_normal(x, v, F, q, offset)
+    n = x.shape[0]
+    Ty, Tc = np.empty(n), np.empty(n)  # the tanh at q, and at a trial step
+    Ty2, Tc2 = np.empty(n), np.empty(n)
+    _nvep_cost(x, v, F, q, offset, Ty, Tc)
+    cost, A, g = _nvep_normal(x, v, F, q, offset, Ty, Tc)
     p = g.shape[0]
     lam = 1e-3
     nfev = 1
@@ -519,12 +530,14 @@ def nvep_lm(
                 converged = True
                 break
             qn = np.minimum(np.maximum(q + step, lower), upper)
-            cn = _nvep_cost(x, v, F, qn, offset)
+            cn = _nvep_cost(x, v, F, qn, offset, Ty2, Tc2)
             nfev += 1
             if cn < cost:
                 rel = (cost - cn) / max(cost, 1e-300)
                 q = qn
-                cost, A, g = _nvep_normal(x, v, F, q, offset)
+                Ty, Ty2 = Ty2, Ty
+                Tc, Tc2 = Tc2, Tc
+                cost, A, g = _nvep_normal(x, v, F, q, offset, Ty, Tc)
                 lam = max(lam / 3.0, 1e-12)
                 improved = True
                 if rel < tol:

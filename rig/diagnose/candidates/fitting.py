@@ -127,7 +127,6 @@ def _quad_row(
     rows = fit_rows(vw)
     if rows.sum() < 12:
         return null_full, g, H, shift
-    r_all = case.F - M.predict(case, vw, q)
     other = np.ones(len(vw.x), dtype=bool) if vw.pick is None else np.isin(
         np.arange(len(vw.x)), vw.pick)
     other &= ~rows
@@ -137,7 +136,10 @@ def _quad_row(
         A = np.column_stack([A, M.nvep_shape_columns(q, vw.x[rows], vw.v[rows])])
     Q, _ = np.linalg.qr(A)
     yp = y - Q @ (Q.T @ y)
-    c0 = float(yp @ yp) + float(r_all[other] @ r_all[other])
+    c0 = float(yp @ yp)
+    if other.any():  # the samples the NVEP is not fitted on count at the model's prediction
+        r_all = case.F - M.predict(case, vw, q)
+        c0 += float(r_all[other] @ r_all[other])
     S = np.column_stack(scols)[rows] if scols else None
     for j, regress in enumerate(regressors):
         Z = regress(case, vw, q, idx)[rows]
