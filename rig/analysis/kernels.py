@@ -1,8 +1,10 @@
-"""Compiled inner loops of the biviscous-family fits (numba).
+"""Compiled inner loops of the biviscous-family and NVEP fits (numba).
 
 The fits of the piecewise-linear models are dominated by many tiny operations (a sort per
 preyield shift, prefix sums, 3x3 solves), which interpreted numpy pays for in call overhead;
-these kernels do the same arithmetic in one compiled pass.
+these kernels do the same arithmetic in one compiled pass. The NVEP kernels (the fit and the
+force's parts and columns) serve ``rig fit`` and, tens of thousands of times per campaign,
+``rig diagnose``.
 """
 
 from __future__ import annotations
