@@ -20,6 +20,8 @@ Dask do the work.
 from __future__ import annotations
 
 import os
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -125,7 +127,24 @@ class SerialExecutor(Executor[T, R]):
                 yield item, res, None
 
 
-def _init_worker(threads: int, setup: Callable[[], None] | None) -> None:
+#: how often a worker process checks that the process that started it is still alive [s]
+PARENT_POLL_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    """End this worker when its parent is gone (killed: no shutdown ever reaches the pool)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(3)
+
+
+def _init_worker(threads: int, setup: Callable[[], None] | None, parent: int) -> None:
+    # a parent ended by SIGKILL or an unhandled SIGTERM leaves its workers waiting on the task
+    # queue for ever (seen: idle for 45 minutes after a benchmark was killed). ``parent`` is
+    # the pid that started the pool, not os.getppid() here: the parent may already be gone
+    # while this worker was still importing
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True,
+                     name="rig-parent-watch").start()
     limit_blas_threads(threads)
     if setup is not None:
         setup()
@@ -157,7 +176,7 @@ class PoolExecutor(Executor[T, R]):
 
         return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker,
-                                   initargs=(BLAS_THREADS, self._setup))
+                                   initargs=(BLAS_THREADS, self._setup, os.getpid()))
 
     def run(self, fn: Callable[[T], R], items: Iterable[T],
             ) -> Iterator[tuple[T, R | None, BaseException | None]]:
